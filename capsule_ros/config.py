@@ -1,0 +1,106 @@
+"""Reading ROS 2 parameters files (``node: ros__parameters: ...``) without ROS.
+
+The same YAML file feeds ``ros2 run ... --ros-args --params-file FILE`` and the
+``capsule-ros`` command line.  Sections ``/**`` (all nodes) and the node's own
+name are merged, the node's own section winning, and nested mappings are
+flattened to dotted names exactly as rclpy does.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+
+from .model.params import PARAMETER_SPECS, CapsuleParams, ParameterError, unknown_names
+
+__all__ = ['default_config_path', 'load_parameters_file', 'load_capsule_params', 'parse_overrides']
+
+SIMULATOR_NODE = 'capsule_simulator'
+
+
+def default_config_path() -> Path:
+    """``config/default.yaml``: from the installed share directory, else the source tree."""
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    import sys
+    prefixes.append(sys.prefix)
+    for prefix in prefixes:
+        candidate = Path(prefix) / 'share' / 'capsule_ros' / 'config' / 'default.yaml'
+        if candidate.is_file():
+            return candidate
+    candidate = Path(__file__).resolve().parent.parent / 'config' / 'default.yaml'
+    if candidate.is_file():
+        return candidate
+    raise FileNotFoundError('config/default.yaml of capsule_ros not found (is the package installed?)')
+
+
+def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any]) -> None:
+    for key, value in tree.items():
+        name = f'{prefix}.{key}' if prefix else str(key)
+        if isinstance(value, Mapping):
+            _flatten(name, value, out)
+        else:
+            out[name] = value
+
+
+def load_parameters_file(path: str | os.PathLike, node: str = SIMULATOR_NODE) -> dict[str, Any]:
+    """Flat ``{dotted.name: value}`` of ``node`` in a ROS 2 parameters file."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f'parameters file {path} does not exist') from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'parameters file {path} is not valid YAML: {exc}') from None
+    if not isinstance(doc, Mapping):
+        raise ParameterError(f'parameters file {path} must map node names to ros__parameters')
+    flat: dict[str, Any] = {}
+    found = False
+    for section in ('/**', node, '/' + node):
+        body = doc.get(section)
+        if body is None:
+            continue
+        if not isinstance(body, Mapping) or not isinstance(body.get('ros__parameters'), Mapping):
+            raise ParameterError(f'{path}: section {section!r} has no ros__parameters mapping')
+        _flatten('', body['ros__parameters'], flat)
+        found = True
+    if not found:
+        raise ParameterError(f'{path}: no section "/**" or "{node}" with ros__parameters')
+    return flat
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` strings (``--set``) to a dict; VALUE is read as YAML (numbers, lists)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        if not sep or not name:
+            raise ParameterError(f'--set expects NAME=VALUE, got {item!r}')
+        try:
+            out[name.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ParameterError(f'--set {name}: cannot read value {text!r}') from None
+    return out
+
+
+def load_capsule_params(path: str | os.PathLike | None = None,
+                        overrides: Mapping[str, Any] | None = None,
+                        node: str = SIMULATOR_NODE) -> CapsuleParams:
+    """Model parameters from a parameters file (default ``config/default.yaml``) plus overrides.
+
+    Every physical parameter must be in the file (a missing one is refused by
+    name); overrides must name known parameters.
+    """
+    flat = load_parameters_file(path if path is not None else default_config_path(), node)
+    if overrides:
+        bad = unknown_names(overrides)
+        if bad:
+            known = ', '.join(s.name for s in PARAMETER_SPECS)
+            raise ParameterError(f'unknown parameter(s) {", ".join(bad)}; known: {known}, folds.*')
+        flat.update(overrides)
+    for name, value in flat.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f'{name} must be finite, got {value!r}')
+    return CapsuleParams.from_flat(flat, strict=True)

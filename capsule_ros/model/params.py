@@ -1,0 +1,250 @@
+"""Model parameters (paper Table 1), in SI units, with validation.
+
+The paper works in mm, mN, g and kPa; everything here is SI (m, N, kg, Pa, s),
+converted once, in :data:`TABLE1`.  Parameters are flat dotted names, the
+same names the ROS nodes declare (``capsule.radius``, ``folds.height`` ...),
+so one parameters file feeds the command line and the nodes alike.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
+
+__all__ = [
+    'Fold', 'CapsuleParams', 'Excitation', 'ParameterError', 'PARAMETER_SPECS',
+    'ParamSpec', 'TABLE1',
+]
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, of the wrong type, out of range or inconsistent."""
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One circular/haustral fold, eq. (1): ``f = h cos(pi (x - x_b) / (2 w))``."""
+
+    x_b: float  #: centre position [m]
+    h: float    #: height [m]
+    w: float    #: half-width [m]
+
+    def __post_init__(self) -> None:
+        for name, value in (('folds.position', self.x_b), ('folds.height', self.h),
+                            ('folds.half_width', self.w)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(f'{name} must be a finite number, got {value!r}')
+        if self.h < 0.0:
+            raise ParameterError(f'folds.height must be >= 0, got {self.h!r}')
+        if self.w <= 0.0:
+            raise ParameterError(f'folds.half_width must be > 0, got {self.w!r}')
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Name, attribute, range and meaning of one scalar parameter."""
+
+    name: str
+    attr: str
+    default: float
+    lo: float
+    hi: float
+    lo_open: bool
+    unit: str
+    doc: str
+
+    def check(self, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f'{self.name} must be a number, got {value!r}')
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f'{self.name} must be finite, got {value!r}')
+        if value < self.lo or (self.lo_open and value == self.lo) or value > self.hi:
+            bracket = '(' if self.lo_open else '['
+            raise ParameterError(
+                f'{self.name} = {value!r} is out of range {bracket}{self.lo}, {self.hi}] {self.unit}')
+        return value
+
+
+_INF = math.inf
+
+#: Table 1 of the paper, converted to SI.  (name, attribute, default, lo, hi, lo_open, unit, doc)
+PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(ParamSpec(*row) for row in (
+    ('capsule.radius', 'R', 5.50e-3, 0.0, 1.0, True, 'm', 'capsule radius R'),
+    ('capsule.length', 'L', 15e-3, 0.0, 1.0, True, 'm', 'length L of the cylindrical body'),
+    ('capsule.inner_mass', 'm_m', 1.8e-3, 0.0, 10.0, True, 'kg', 'inner (driven) mass m_m'),
+    ('capsule.shell_mass', 'm_c', 1.67e-3, 0.0, 10.0, True, 'kg', 'capsule shell mass m_c'),
+    ('spring.stiffness', 'k', 62.0, 0.0, 1e9, False, 'N/m', 'primary spring stiffness k'),
+    ('spring.damping', 'c', 0.0156, 0.0, 1e6, False, 'N s/m', 'primary damping c'),
+    ('spring.front_stiffness', 'k1', 27900.0, 0.0, 1e9, False, 'N/m', 'front impact spring k1'),
+    ('spring.rear_stiffness', 'k2', 53500.0, 0.0, 1e9, False, 'N/m', 'rear impact spring k2'),
+    ('spring.front_gap', 'g1', 1.6e-3, 0.0, 1.0, False, 'm', 'front gap g1'),
+    ('spring.rear_gap', 'g2', 0.0, 0.0, 1.0, False, 'm', 'rear gap g2'),
+    ('tissue.young_modulus', 'E', 100e3, 0.0, 1e12, True, 'Pa', "tissue Young's modulus E"),
+    ('tissue.thickness', 'H', 0.69e-3, 0.0, 1.0, True, 'm', 'tissue thickness H'),
+    ('tissue.friction', 'mu', 0.2105, 0.0, 10.0, False, '-', 'Coulomb friction coefficient mu'),
+    ('gravity', 'gravity', 9.81, 0.0, 1e3, True, 'm/s^2', 'gravitational acceleration g'),
+    ('weight', 'weight', 0.0, 0.0, 1e6, False, 'N',
+     'normal load G; 0 means G = (m_m + m_c) g (Fig. 6 sets G = 33.96 mN)'),
+))
+_SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
+
+#: Table 1 fold (x_b = 12.66 mm, h = 1.67 mm, w = 1.665 mm).
+DEFAULT_FOLD = Fold(12.66e-3, 1.67e-3, 1.665e-3)
+FOLD_KEYS = ('folds.position', 'folds.height', 'folds.half_width')
+
+
+@dataclass(frozen=True)
+class CapsuleParams:
+    """Physical parameters of capsule, springs and intestine (SI units)."""
+
+    R: float = 5.50e-3
+    L: float = 15e-3
+    m_m: float = 1.8e-3
+    m_c: float = 1.67e-3
+    k: float = 62.0
+    c: float = 0.0156
+    k1: float = 27900.0
+    k2: float = 53500.0
+    g1: float = 1.6e-3
+    g2: float = 0.0
+    E: float = 100e3
+    H: float = 0.69e-3
+    mu: float = 0.2105
+    gravity: float = 9.81
+    weight: float = 0.0
+    folds: tuple[Fold, ...] = field(default=(DEFAULT_FOLD,))
+
+    def __post_init__(self) -> None:
+        for spec in PARAMETER_SPECS:
+            spec.check(getattr(self, spec.attr))
+        if not isinstance(self.folds, tuple):
+            object.__setattr__(self, 'folds', tuple(self.folds))
+        for f in self.folds:
+            if not isinstance(f, Fold):
+                raise ParameterError(f'folds must hold Fold objects, got {f!r}')
+        ordered = sorted(self.folds, key=lambda f: f.x_b)
+        for a, b in zip(ordered, ordered[1:]):
+            if b.x_b - b.w < a.x_b + a.w:
+                raise ParameterError(
+                    f'folds at {a.x_b!r} m and {b.x_b!r} m overlap: a fold must end '
+                    'before the next one begins')
+        object.__setattr__(self, 'folds', tuple(ordered))
+
+    @property
+    def G(self) -> float:
+        """Normal load on the tissue [N]: ``weight`` if set, else (m_m + m_c) g."""
+        return self.weight if self.weight > 0.0 else (self.m_m + self.m_c) * self.gravity
+
+    def replace(self, **changes: Any) -> 'CapsuleParams':
+        return replace(self, **changes)
+
+    # --- flat dotted names (ROS parameters, YAML files, --set NAME=VALUE) ----------
+    def to_flat(self) -> dict[str, Any]:
+        out: dict[str, Any] = {s.name: float(getattr(self, s.attr)) for s in PARAMETER_SPECS}
+        out['folds.position'] = [f.x_b for f in self.folds]
+        out['folds.height'] = [f.h for f in self.folds]
+        out['folds.half_width'] = [f.w for f in self.folds]
+        return out
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, Any], *, strict: bool = False) -> 'CapsuleParams':
+        """Build from dotted names; missing names take Table 1 defaults.
+
+        With ``strict`` every scalar name must be present.  Unknown names are
+        ignored here (a node's file also holds its own settings); see
+        :func:`unknown_names`.
+        """
+        kwargs: dict[str, Any] = {}
+        for spec in PARAMETER_SPECS:
+            if spec.name in values:
+                kwargs[spec.attr] = spec.check(values[spec.name])
+            elif strict:
+                raise ParameterError(f'missing parameter {spec.name} ({spec.doc}, {spec.unit})')
+        present = [k for k in FOLD_KEYS if k in values]
+        if present:
+            if len(present) != 3:
+                missing = sorted(set(FOLD_KEYS) - set(present))
+                raise ParameterError(
+                    f'folds need all of {", ".join(FOLD_KEYS)}; missing {", ".join(missing)}')
+            cols = []
+            for key in FOLD_KEYS:
+                col = values[key]
+                if isinstance(col, (int, float)) and not isinstance(col, bool):
+                    col = [col]
+                if not isinstance(col, (list, tuple)):
+                    raise ParameterError(f'{key} must be a list of numbers, got {col!r}')
+                cols.append(list(col))
+            if len({len(c) for c in cols}) != 1:
+                raise ParameterError(
+                    'folds.position, folds.height and folds.half_width must have the same '
+                    f'length, got {[len(c) for c in cols]}')
+            for key, col in zip(FOLD_KEYS, cols):
+                for v in col:
+                    if isinstance(v, bool) or not isinstance(v, (int, float)):
+                        raise ParameterError(f'{key} must hold numbers, got {v!r}')
+            kwargs['folds'] = tuple(Fold(float(x), float(h), float(w)) for x, h, w in zip(*cols))
+        elif strict:
+            raise ParameterError('missing parameters folds.position/height/half_width')
+        return cls(**kwargs)
+
+
+def unknown_names(values: Mapping[str, Any], extra: set[str] | frozenset[str] = frozenset()) -> list[str]:
+    """Names in ``values`` that are neither model parameters nor in ``extra``."""
+    known = set(_SPEC_BY_NAME) | set(FOLD_KEYS) | set(extra)
+    return sorted(k for k in values if k not in known)
+
+
+def spec(name: str) -> ParamSpec:
+    """The :class:`ParamSpec` of a scalar parameter name."""
+    return _SPEC_BY_NAME[name]
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """Square-wave excitation of eq. (28): ``F_e = P_d`` for ``mod(t, T) < D T``."""
+
+    amplitude: float = 0.0    #: P_d [N], >= 0
+    frequency: float = 20.0   #: 1/T [Hz], > 0
+    duty_cycle: float = 0.5   #: D, 0 < D < 1
+
+    def __post_init__(self) -> None:
+        checks = (('amplitude', self.amplitude, 0.0, False, 10.0),
+                  ('frequency', self.frequency, 0.0, True, 1e5),
+                  ('duty_cycle', self.duty_cycle, 0.0, True, 1.0))
+        for name, v, lo, lo_open, hi in checks:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f'{name} must be a finite number, got {v!r}')
+            if v < lo or (lo_open and v == lo) or v > hi or (name == 'duty_cycle' and v == hi):
+                raise ParameterError(f'{name} = {v!r} is out of range')
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.frequency
+
+    def force(self, t: float) -> float:
+        """Eq. (28) at time ``t`` (wave starting at t = 0)."""
+        phase = math.fmod(t, self.period)
+        if phase < 0.0:
+            phase += self.period
+        return self.amplitude if phase < self.duty_cycle * self.period else 0.0
+
+    def edges(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        """(time, force) changes of eq. (28) in ``[t0, t1)``, starting with the value at t0."""
+        T = self.period
+        out = [(t0, self.force(t0))]
+        n = math.floor(t0 / T)
+        while True:
+            for t, f in ((n * T, self.amplitude), ((n + self.duty_cycle) * T, 0.0)):
+                if t0 < t < t1:
+                    out.append((t, f))
+            n += 1
+            if n * T >= t1:
+                break
+        return out
+
+
+TABLE1 = CapsuleParams()
+
+# field names of CapsuleParams, for callers that iterate them
+PARAM_FIELDS = tuple(f.name for f in fields(CapsuleParams))

@@ -1,0 +1,41 @@
+# capsule_ros defaults: Table 1 of Yan, Guo, Tian, Liu, in SI units (m, kg, N, Pa, s).
+# ROS 2 parameters-file format: pass with `--ros-args --params-file config/default.yaml`,
+# or to the command line tools with `--config config/default.yaml`.
+/**:
+  ros__parameters:
+    capsule:
+      radius: 0.0055            # R [m]
+      length: 0.015             # L [m], cylindrical body
+      inner_mass: 0.0018        # m_m [kg]
+      shell_mass: 0.00167       # m_c [kg]
+    spring:
+      stiffness: 62.0           # k [N/m]
+      damping: 0.0156           # c [N s/m]
+      front_stiffness: 27900.0  # k1 [N/m]
+      rear_stiffness: 53500.0   # k2 [N/m]
+      front_gap: 0.0016         # g1 [m]
+      rear_gap: 0.0             # g2 [m]
+    tissue:
+      young_modulus: 100000.0   # E [Pa]
+      thickness: 0.00069        # H [m]
+      friction: 0.2105          # mu [-]
+    gravity: 9.81               # g [m/s^2]
+    weight: 0.0                 # G [N]; 0 = (m_m + m_c) g
+    folds:                      # eq. (1); one entry per fold, same order in the three lists
+      position: [0.01266]       # x_b [m]
+      height: [0.00167]         # h [m]
+      half_width: [0.001665]    # w [m]
+
+capsule_simulator:
+  ros__parameters:
+    contact_model: "G"          # "G" (Analytical-G, with pitch) or "T" (translation only)
+    initial_position: 0.0       # x_c at t = 0 [m] (head-centre position, paper's x_c)
+    publish_rate: 1000.0        # [Hz of simulation time]
+    real_time_factor: 1.0       # 0 = as fast as possible
+
+coil_driver:
+  ros__parameters:
+    amplitude: 0.0              # P_d [N]
+    frequency: 20.0             # 1/T [Hz]
+    duty_cycle: 0.5             # D
+    enabled: true
