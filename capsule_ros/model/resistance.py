@@ -1,0 +1,79 @@
+"""Resistance map: the equilibrium wrench tabulated against the capsule position x_c.
+
+The quasi-static balance of eq. (27) gives ``delta_max(x_c)`` and ``gamma(x_c)``,
+and with them ``F_x(x_c)`` (eq. 25) -- the resistance the dynamics of eq. (31)
+feels.  It is tabulated once per parameter set on a uniform grid of ``x_c``
+(the paper's head-centre position) and read by linear interpolation; outside
+the grid the capsule lies on flat tissue (``F_x = 0``, ``gamma = 0``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['ResistanceMap']
+
+#: columns of a map, in the order of the CSV of ``capsule-ros force-curve``
+COLUMNS = ('F_x', 'F_y', 'M', 'delta_max', 'gamma')
+
+
+@dataclass(frozen=True, eq=False)
+class ResistanceMap:
+    """Uniform-grid table of the equilibrium wrench and pose against ``x_c``.
+
+    ``x[i] = x0 + i * dx``.  Arrays are float64 and C-contiguous so that a
+    compiled kernel can read them directly.  ``flat`` holds the values of the
+    five columns on flat tissue, which apply outside the grid.
+    """
+
+    x0: float
+    dx: float
+    F_x: np.ndarray        #: horizontal contact force, eq. (25) [N] (negative = resisting)
+    F_y: np.ndarray        #: vertical contact force, eq. (25) [N] (= G where converged)
+    M: np.ndarray          #: torque about the centre of mass, eq. (26) [N m] (= 0 for model G)
+    delta_max: np.ndarray  #: penetration of the tail-centre base [m]
+    gamma: np.ndarray      #: pitch [rad], head up positive
+    residual: np.ndarray   #: max(|F_y - G| / G, |M| / (G R)) of the solve at each node
+    flat: tuple[float, float, float, float, float]
+    model: str = 'G'       #: 'G' (with rotation) or 'T' (translation only)
+
+    def __post_init__(self) -> None:
+        n = len(self.F_x)
+        for name in COLUMNS + ('residual',):
+            arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
+            if arr.shape != (n,):
+                raise ValueError(f'{name} must have shape ({n},), got {arr.shape}')
+            object.__setattr__(self, name, arr)
+        if n < 2 or not self.dx > 0.0:
+            raise ValueError('a resistance map needs at least two nodes and dx > 0')
+
+    @property
+    def x(self) -> np.ndarray:
+        """Grid positions ``x_c`` [m]."""
+        return self.x0 + self.dx * np.arange(len(self.F_x))
+
+    @property
+    def x1(self) -> float:
+        return self.x0 + self.dx * (len(self.F_x) - 1)
+
+    def column(self, name: str) -> np.ndarray:
+        return getattr(self, name)
+
+    def at(self, x_c, name: str = 'F_x'):
+        """Linear interpolation of column ``name`` at ``x_c`` (scalar or array)."""
+        col = getattr(self, name)
+        flat_value = self.flat[COLUMNS.index(name)]
+        return np.interp(x_c, self.x, col, left=flat_value, right=flat_value)
+
+    def sample(self, x_c) -> dict[str, np.ndarray]:
+        """All five columns at ``x_c``."""
+        return {name: self.at(x_c, name) for name in COLUMNS}
+
+    @classmethod
+    def flat_map(cls, G: float, delta0: float, x0: float = 0.0, x1: float = 1.0,
+                 n: int = 2, model: str = 'G') -> 'ResistanceMap':
+        """A map of flat tissue (no fold): F_x = 0, F_y = G, M = 0, gamma = 0."""
+        z = np.zeros(n)
+        return cls(x0=x0, dx=(x1 - x0) / (n - 1), F_x=z, F_y=z + G, M=z, delta_max=z + delta0,
+                   gamma=z, residual=z, flat=(0.0, G, 0.0, delta0, 0.0), model=model)
