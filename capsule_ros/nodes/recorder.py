@@ -1,0 +1,457 @@
+"""``capsule_recorder``: records topics of the ROS graph into MCAP files (rosbag2 layout).
+
+Messages are taken as raw CDR bytes (``raw=True``) and written unchanged:
+log time = the DDS receive time, publish time = the publisher's source
+timestamp (what rosbag2 calls recv/send timestamps), MCAP ``sequence`` = the
+publisher's sequence number (mod 2**32).  Topics are found by polling the graph
+every ``discovery_period`` s; a topic is subscribed once it has a publisher, with
+QoS adapted to the offers (reliable unless a publisher is best effort,
+transient local when every publisher is).
+
+Back-pressure for a simulator running as fast as possible: ``~/progress``
+(rosgraph_msgs/Clock) carries the latest ``/clock`` value received and handed
+to the writer; it is republished as the very bytes received, at most every
+``progress_period`` s of wall time (0 = on every ``/clock`` message) and at
+the latest one period after the last change.  While paused it still follows
+``/clock`` (received, not written) so a waiting simulator never stalls.
+
+Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split``.
+"""
+from __future__ import annotations
+
+import importlib
+import re
+import struct
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from capsule_ros.bag import (BagExistsError, MessageDefinitionError, SplitBagWriter, TopicInfo,
+                             qos_profiles_yaml)
+from capsule_ros.nodes._common import run_node
+
+__all__ = ['Recorder', 'main', 'default_output_path']
+
+CLOCK_TOPIC = '/clock'
+_CLOCK_LE = struct.Struct('<iI')
+_CLOCK_BE = struct.Struct('>iI')
+
+
+def default_output_path(directory: Path | None = None) -> Path:
+    """``capsule_<YYYYmmdd-HHMMSS>.mcap`` in ``directory`` (cwd), ``-1``, ``-2`` ... if taken."""
+    base = Path(directory or Path.cwd()) / time.strftime('capsule_%Y%m%d-%H%M%S')
+    path, n = base.with_suffix('.mcap'), 0
+    while path.exists() or any(base.parent.glob(path.stem + '_*.mcap')):
+        n += 1
+        path = base.with_name(f'{base.name}-{n}.mcap')
+    return path
+
+
+def _is_hidden(name: str) -> bool:
+    return any(part.startswith('_') for part in name.split('/') if part)
+
+
+def _import_type(type_name: str) -> Any:
+    package, namespace, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+
+
+@dataclass
+class _Topic:
+    name: str
+    type: str
+    channel_id: int
+    subscription: Any = None
+
+
+class Recorder(Node):
+    """Records the selected topics of the graph into one MCAP file per run (or split files)."""
+
+    def __init__(self) -> None:
+        super().__init__('capsule_recorder')
+        self._declare_parameters()
+        self._topics: dict[str, _Topic] = {}
+        self._failed: dict[str, str] = {}  # topic -> why it cannot be recorded (warned once)
+        self._received = 0
+        self._written = 0
+        self._dropped_paused = 0
+        self._write_errors = 0
+        self._paused = False
+        self._closed = False
+        self._last_clock: bytes | None = None
+        self._last_clock_ns = -1
+        self._progress_sent: bytes | None = None
+        self._progress_last_pub = 0
+        own = self.get_fully_qualified_name().rstrip('/') + '/'
+        self._own_prefix = own
+
+        output = self.get_parameter('output').value
+        path = Path(output).expanduser() if output else default_output_path()
+        try:
+            self._writer = SplitBagWriter(
+                path, max_bytes=self._max_bag_size,
+                max_duration_ns=int(self._max_bag_duration * 1e9),
+                chunk_size=self.get_parameter('chunk_size').value,
+                on_split=self._on_split, custom_data=self._custom_data)
+        except BagExistsError as exc:
+            raise ValueError(f'parameter output: {exc}') from None
+        except OSError as exc:
+            raise ValueError(f'parameter output: cannot create {path}: {exc}') from None
+
+        self._progress_pub = self.create_publisher(Clock, '~/progress', 10)
+        self.create_service(Trigger, '~/pause', self._srv_pause)
+        self.create_service(Trigger, '~/resume', self._srv_resume)
+        self.create_service(Trigger, '~/split', self._srv_split)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._discovery_timer = self.create_timer(self._discovery_period, self._discover)
+        self._flush_timer = self.create_timer(self._flush_period, self._flush)
+        self._progress_timer = None
+        if self._progress_period_ns > 0:
+            self._progress_timer = self.create_timer(self._progress_period_ns * 1e-9,
+                                                     self._progress_tick)
+        self.get_logger().info(f'recording to {self._writer.path}'
+                               + (' (split files)' if self._split_mode() else ''))
+        self._discover()
+
+    # -- parameters ------------------------------------------------------------------------
+    def _declare(self, name: str, default: Any, description: str,
+                 check: Callable[[Any], str | None] | None = None, **descriptor: Any) -> Any:
+        """Declare; an override that is refused (range, type, ``check``) falls back to the default."""
+        desc = ParameterDescriptor(description=description, **descriptor)
+        try:
+            value = self.declare_parameter(name, default, desc).value
+            problem = check(value) if check else None
+        except Exception as exc:  # rclpy's InvalidParameter{Value,Type}Exception
+            value, problem = None, str(exc)
+            self._undeclare_quietly(name)
+        if problem is not None:
+            self.get_logger().warning(f'parameter {name}: refused ({problem}); using the default '
+                                      f'{default!r}')
+            self._undeclare_quietly(name)
+            value = self.declare_parameter(name, default, desc, ignore_override=True).value
+        return value
+
+    def _undeclare_quietly(self, name: str) -> None:
+        try:
+            self.undeclare_parameter(name)
+        except Exception:
+            pass
+
+    def _declare_parameters(self) -> None:
+        big = 2**62
+        self._declare('output', '', 'path of the .mcap file to write (empty: '
+                      'capsule_<YYYYmmdd-HHMMSS>.mcap in the cwd); never overwritten',
+                      read_only=True)
+        self._declare('topics', [], 'topic names to record; empty (and topics_regex empty) = all',
+                      check=_check_topic_list, type=ParameterType.PARAMETER_STRING_ARRAY)
+        self._declare('topics_regex', '', 'record also topics this Python regex finds (re.search)',
+                      check=_check_regex)
+        self._declare('exclude_regex', '', 'never record topics this Python regex finds',
+                      check=_check_regex)
+        self._declare('include_hidden', False, 'record hidden topics (a name part starting with _)')
+        self._declare('max_bag_size', 0, 'split after this many bytes per file (0 = off)',
+                      integer_range=[IntegerRange(from_value=0, to_value=big, step=1)])
+        self._declare('max_bag_duration', 0.0, 'split after this many seconds per file (0 = off)',
+                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)])
+        self._declare('chunk_size', 1 << 20, 'MCAP chunk size in bytes (uncompressed)',
+                      integer_range=[IntegerRange(from_value=1024, to_value=1 << 28, step=1)],
+                      read_only=True)
+        self._declare('flush_period', 1.0, 'seconds between forced chunk flushes (bounds the loss '
+                      'on a crash)', floating_point_range=[FloatingPointRange(
+                          from_value=0.01, to_value=3600.0)], read_only=True)
+        self._declare('discovery_period', 0.5, 'seconds between polls of the graph for new topics',
+                      floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+                      read_only=True)
+        self._declare('queue_depth', 1000, 'subscription history depth (keep last)',
+                      integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+                      read_only=True)
+        self._declare('progress_period', 0.002, 'max rate of ~/progress in wall seconds '
+                      '(0 = every /clock message)',
+                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
+                      read_only=True)
+        self._read_parameters()
+
+    def _read_parameters(self) -> None:
+        gp = self.get_parameter
+        self._topic_list = {self._resolve(t) for t in (gp('topics').value or [])}
+        self._include_re = _compile(gp('topics_regex').value)
+        self._exclude_re = _compile(gp('exclude_regex').value)
+        self._include_hidden = bool(gp('include_hidden').value)
+        self._max_bag_size = int(gp('max_bag_size').value)
+        self._max_bag_duration = float(gp('max_bag_duration').value)
+        self._flush_period = float(gp('flush_period').value)
+        self._discovery_period = float(gp('discovery_period').value)
+        self._queue_depth = int(gp('queue_depth').value)
+        self._progress_period_ns = int(float(gp('progress_period').value) * 1e9)
+
+    def _resolve(self, topic: str) -> str:
+        try:
+            return self.resolve_topic_name(topic)
+        except Exception:
+            return topic if topic.startswith('/') else '/' + topic
+
+    def _split_mode(self) -> bool:
+        return self._writer.split_mode
+
+    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            problem = None
+            if p.name in ('topics_regex', 'exclude_regex'):
+                problem = _check_regex(p.value)
+            elif p.name == 'topics':
+                problem = _check_topic_list(p.value)
+            elif p.name in ('max_bag_size', 'max_bag_duration') and p.value and \
+                    not self._split_mode():
+                problem = ('splitting was off at start-up (output is one file); restart the '
+                           'recorder with max_bag_size or max_bag_duration set')
+            if problem is not None:
+                self.get_logger().warning(f'parameter {p.name}: refused {p.value!r} ({problem})')
+                return SetParametersResult(successful=False, reason=f'{p.name}: {problem}')
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        self._read_parameters()
+        self._writer.set_limits(self._max_bag_size, int(self._max_bag_duration * 1e9))
+        if any(p.name in ('topics', 'topics_regex', 'exclude_regex', 'include_hidden')
+               for p in params):
+            for name in [n for n, t in self._topics.items()
+                         if t.subscription is not None and not self._selected(n)]:
+                self._unsubscribe(name)
+            self._discover()
+
+    # -- topic selection and subscription --------------------------------------------------
+    def _selected(self, name: str) -> bool:
+        if name.startswith(self._own_prefix):
+            return False  # our own progress/service topics
+        if self._exclude_re is not None and self._exclude_re.search(name):
+            return False
+        explicit = name in self._topic_list
+        if not explicit and not self._include_hidden and _is_hidden(name):
+            return False
+        if not self._topic_list and self._include_re is None:
+            return True
+        return explicit or (self._include_re is not None and
+                            self._include_re.search(name) is not None)
+
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        try:
+            graph = self.get_topic_names_and_types()
+        except Exception as exc:  # context shutting down
+            self.get_logger().debug(f'graph query failed: {exc}')
+            return
+        for name, types in graph:
+            known = self._topics.get(name)
+            if (known is not None and known.subscription is not None) or name in self._failed:
+                continue
+            if not self._selected(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue  # wait for a publisher: its QoS decides ours
+            self._subscribe(name, types, infos)
+
+    def _subscribe(self, name: str, types: list[str], infos: list[Any]) -> None:
+        type_name = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f'topic {name} has several types {types}; recording '
+                                      f'{type_name}')
+        infos = [i for i in infos if i.topic_type == type_name] or infos
+        try:
+            msg_type = _import_type(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self._fail(name, f'message type {type_name} not importable ({exc})')
+            return
+        topic = self._topics.get(name)
+        if topic is None:
+            info = TopicInfo(name=name, type=type_name,
+                             offered_qos_profiles=qos_profiles_yaml(i.qos_profile for i in infos),
+                             type_hash=str(infos[0].topic_type_hash))
+            try:
+                channel_id = self._writer.add_topic(info)
+            except MessageDefinitionError as exc:
+                self._fail(name, f'no message definition ({exc})')
+                return
+            topic = self._topics[name] = _Topic(name, type_name, channel_id)
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self._queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                        else DurabilityPolicy.VOLATILE))
+        callback = self._make_callback(topic.channel_id, name == CLOCK_TOPIC)
+        topic.subscription = self.create_subscription(msg_type, name, callback, qos, raw=True)
+        self.get_logger().info(f'recording {name} [{type_name}] '
+                               f'({"reliable" if reliable else "best effort"}'
+                               f'{", transient local" if latched else ""})')
+
+    def _unsubscribe(self, name: str) -> None:
+        topic = self._topics[name]
+        if topic.subscription is not None:
+            self.destroy_subscription(topic.subscription)
+            topic.subscription = None
+            self.get_logger().info(f'stopped recording {name} (no longer selected)')
+
+    def _fail(self, name: str, why: str) -> None:
+        self._failed[name] = why
+        self.get_logger().warning(f'topic {name}: cannot record it: {why}')
+
+    def _make_callback(self, channel_id: int, is_clock: bool) -> Callable[[bytes, dict], None]:
+        writer = self._writer
+
+        def on_message(data: bytes, info: dict) -> None:
+            self._received += 1
+            if is_clock:
+                self._on_clock(data)
+            if self._paused:
+                self._dropped_paused += 1
+                return
+            try:
+                writer.write(channel_id, info['received_timestamp'], data,
+                             info['source_timestamp'], info['publication_sequence_number'] or 0)
+            except Exception as exc:  # disk full, ...: keep running, say it
+                self._write_errors += 1
+                if self._write_errors == 1 or self._write_errors % 1000 == 0:
+                    self.get_logger().error(f'write failed ({self._write_errors} so far): {exc}')
+                return
+            self._written += 1
+
+        return on_message
+
+    # -- progress (back-pressure) ----------------------------------------------------------
+    def _on_clock(self, data: bytes) -> None:
+        self._last_clock = data
+        now = time.monotonic_ns()
+        if now - self._progress_last_pub >= self._progress_period_ns:
+            self._publish_progress(now)
+
+    def _progress_tick(self) -> None:
+        if self._last_clock is not None and self._last_clock is not self._progress_sent:
+            self._publish_progress(time.monotonic_ns())
+
+    def _publish_progress(self, now: int) -> None:
+        data = self._last_clock
+        try:
+            self._progress_pub.publish(data)
+        except Exception:  # shutting down
+            return
+        self._progress_sent = data
+        self._progress_last_pub = now
+
+    @staticmethod
+    def clock_ns(data: bytes) -> int:
+        """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock."""
+        sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
+        return sec * 1_000_000_000 + nsec
+
+    # -- services --------------------------------------------------------------------------
+    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success = True
+        response.message = 'already paused' if self._paused else 'paused'
+        if not self._paused:
+            self._paused = True
+            self._writer.flush()
+            self.get_logger().info('paused: messages are received but not written')
+        return response
+
+    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success = True
+        response.message = 'resumed' if self._paused else 'not paused'
+        if self._paused:
+            self._paused = False
+            self.get_logger().info('resumed')
+        return response
+
+    def _srv_split(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self._split_mode():
+            response.success = False
+            response.message = ('splitting is off (output is one file); start with '
+                                'max_bag_size or max_bag_duration > 0')
+            return response
+        try:
+            response.message = str(self._writer.split())
+            response.success = True
+        except Exception as exc:
+            response.success, response.message = False, f'split failed: {exc}'
+        return response
+
+    def _on_split(self, closed: Path, new: Path) -> None:
+        self.get_logger().info(f'closed {closed}, now writing {new}')
+
+    # -- housekeeping ----------------------------------------------------------------------
+    def _flush(self) -> None:
+        if not self._closed:
+            try:
+                self._writer.flush()
+            except Exception as exc:
+                self.get_logger().error(f'flush failed: {exc}')
+
+    def _custom_data(self) -> dict[str, str]:
+        return {'recorder': 'capsule_ros/capsule_recorder',
+                'messages_received': str(self._received),
+                'messages_written': str(self._written)}
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return {'received': self._received, 'written': self._written,
+                'dropped_paused': self._dropped_paused, 'write_errors': self._write_errors}
+
+    def close(self) -> None:
+        """Finish the file(s) (last chunk, metadata, summary, footer) and log the counts."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.close()
+        finally:
+            files = ', '.join(str(p) for p in self._writer.paths)
+            print(f'[capsule_recorder] received {self._received} messages, wrote '
+                  f'{self._written} (dropped while paused {self._dropped_paused}, write errors '
+                  f'{self._write_errors}) on {len(self._topics)} topics to {files}',
+                  file=sys.stderr, flush=True)
+
+
+def _compile(pattern: str) -> re.Pattern | None:
+    return re.compile(pattern) if pattern else None
+
+
+def _check_regex(value: Any) -> str | None:
+    if not isinstance(value, str):
+        return f'not a string: {value!r}'
+    try:
+        re.compile(value)
+    except re.error as exc:
+        return f'invalid regular expression {value!r}: {exc}'
+    return None
+
+
+def _check_topic_list(value: Any) -> str | None:
+    from rclpy.validate_topic_name import validate_topic_name
+
+    for name in value or []:
+        try:
+            validate_topic_name(name)
+        except Exception as exc:
+            return f'invalid topic name {name!r}: {exc}'
+    return None
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Recorder, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
