@@ -8,6 +8,7 @@ the grid the capsule lies on flat tissue (``F_x = 0``, ``gamma = 0``).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,3 +78,52 @@ class ResistanceMap:
         z = np.zeros(n)
         return cls(x0=x0, dx=(x1 - x0) / (n - 1), F_x=z, F_y=z + G, M=z, delta_max=z + delta0,
                    gamma=z, residual=z, flat=(0.0, G, 0.0, delta0, 0.0), model=model)
+
+
+#: default grid step of a map [m]: 10 um, far below the fold and capsule scales (mm)
+DEFAULT_STEP = 1e-5
+
+
+def influence_range(params, margin: float = 0.2e-3) -> tuple[float, float]:
+    """x_c span over which some fold lies under the capsule's footprint.
+
+    The footprint of a capsule with head centre x_c lies within
+    ``[x_c - L - R, x_c + R]`` at any pitch; a fold covers ``[x_b - w, x_b + w]``.
+    """
+    if not params.folds:
+        return 0.0, 0.0
+    lo = min(f.x_b - f.w for f in params.folds) - params.R - margin
+    hi = max(f.x_b + f.w for f in params.folds) + params.L + params.R + margin
+    return lo, hi
+
+
+def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
+              x_range: tuple[float, float] | None = None) -> ResistanceMap:
+    """Tabulate the equilibrium of eq. (27) and the wrench of eqs. (25)-(26) against x_c.
+
+    ``x_range`` defaults to :func:`influence_range`; positions whose footprint
+    touches no fold take the flat-tissue pose without a solve.
+    """
+    from .contact import ContactModel
+    from .equilibrium import EquilibriumSolver
+
+    if not step > 0.0:
+        raise ValueError(f'map step must be > 0, got {step!r}')
+    solver = EquilibriumSolver(ContactModel(params), params.G, model=model)
+    flat = solver.flat()
+    flat_row = (0.0, flat.F_y, 0.0, flat.delta_max, 0.0)
+    lo, hi = x_range if x_range is not None else influence_range(params)
+    if hi <= lo:   # no folds: a two-node flat map
+        return ResistanceMap.flat_map(params.G, flat.delta_max, model=model)
+    n = int(math.ceil((hi - lo) / step)) + 1
+    xs = lo + step * np.arange(n)
+    reach = [(f.x_b - f.w - params.R, f.x_b + f.w + params.L + params.R) for f in params.folds]
+
+    def hits(x: float) -> bool:
+        return any(a <= x <= b for a, b in reach)
+
+    poses = solver.follow(xs, hits)
+    cols = {name: np.array([getattr(p, name) for p in poses]) for name in COLUMNS}
+    residual = np.array([p.residual if p.converged else max(p.residual, 1.0) for p in poses])
+    return ResistanceMap(x0=float(lo), dx=float(step), residual=residual, flat=flat_row,
+                         model=model, **cols)

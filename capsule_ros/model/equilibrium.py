@@ -1,0 +1,154 @@
+"""Quasi-static pose of the capsule on the tissue: eq. (27), ``F_y = G`` and ``M = 0``.
+
+"Analytical-G" solves both equations for ``(delta_max, gamma)``; "Analytical-T"
+(the translation-only predecessor) holds ``gamma = 0`` and solves ``F_y = G``
+alone.  :func:`follow` continues the solution along increasing ``x_c``: Newton
+from the previous pose, and, where that branch ends (the capsule tips over the
+fold, State B of Fig. 6) or Newton fails, a scan over ``gamma`` for the stable
+roots of ``M(gamma)`` on the curve ``F_y = G``, taking the one nearest the old
+branch.  A stable pose has ``dM/dgamma < 0`` along ``F_y = G`` (tilting the head
+up makes the tissue push it down).  Nothing unconverged is returned silently:
+every pose carries its residual and a ``converged`` flag.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._contact_kernel import _newton2, _solve_delta
+from .contact import ContactModel
+
+__all__ = ['Pose', 'EquilibriumSolver', 'EquilibriumError']
+
+GAMMA_SCAN = 0.7      # |gamma| range of the fallback scan [rad]
+GAMMA_STEP = 0.005    # its step [rad]
+#: a pose counts as converged when both residuals are below this: the surface
+#: quadrature is accurate to ~1e-7 of G, so a tighter demand would chase its noise
+ACCEPT = 1e-6
+JUMP = 0.01           # a Newton answer moving gamma more than this from the predictor is checked
+
+
+class EquilibriumError(RuntimeError):
+    """No equilibrium pose could be found (e.g. the load exceeds what the tissue can carry)."""
+
+
+@dataclass(frozen=True)
+class Pose:
+    x_c: float
+    delta_max: float
+    gamma: float
+    F_x: float
+    F_y: float
+    M: float
+    residual: float
+    converged: bool
+    jumped: bool = False
+
+
+class EquilibriumSolver:
+    """Solves eq. (27) for one parameter set; ``model`` is 'G' (with rotation) or 'T'."""
+
+    def __init__(self, contact: ContactModel, G: float, model: str = 'G', tol: float = 1e-9,
+                 max_iter: int = 40) -> None:
+        if model not in ('G', 'T'):
+            raise ValueError(f"model must be 'G' or 'T', got {model!r}")
+        self.contact = contact
+        self.G = float(G)
+        self.model = model
+        self.tol = tol
+        self.max_iter = max_iter
+        c = contact
+        self._args = (c.R, c.L, c.E, c.H, c.fold_x, c.fold_h, c.fold_w, c.gl_x, c.gl_w, c.panel)
+        self._flat_args = (c.R, c.L, c.E, c.H, np.zeros(0), np.zeros(0), np.zeros(0),
+                           c.gl_x, c.gl_w, c.panel)
+        self._flat: Pose | None = None
+
+    # ------------------------------------------------------------------ single poses
+    def flat(self) -> Pose:
+        """The pose on flat tissue (no fold): gamma = 0, F_x = 0, F_y = G."""
+        if self._flat is None:
+            d, fx, fy, m, ok = _solve_delta(0.0, 0.0, 1e-5, self.G, *self._flat_args, self.tol)
+            if not ok:
+                raise EquilibriumError(f'no penetration carries the load G = {self.G} N on flat tissue')
+            self._flat = Pose(math.nan, d, 0.0, 0.0, fy, 0.0, abs(fy - self.G) / self.G, ok)
+        return self._flat
+
+    def solve_delta(self, x_c: float, gamma: float, guess: float) -> Pose:
+        """delta_max giving F_y = G at fixed gamma (the Analytical-T problem when gamma = 0)."""
+        d, fx, fy, m, ok = _solve_delta(x_c, gamma, guess, self.G, *self._args, self.tol)
+        res = abs(fy - self.G) / self.G
+        return Pose(x_c, d, gamma, fx, fy, m, res, bool(res <= ACCEPT))
+
+    def newton(self, x_c: float, delta: float, gamma: float) -> tuple[Pose, float]:
+        """Newton on both equations from (delta, gamma); returns the pose and its stability slope."""
+        d, g, fx, fy, m, res, stab, _ = _newton2(x_c, delta, gamma, self.G, *self._args,
+                                                 self.tol, self.max_iter)
+        return Pose(x_c, d, g, fx, fy, m, res, bool(res <= ACCEPT)), stab
+
+    def stable_poses(self, x_c: float, delta_guess: float) -> list[Pose]:
+        """All stable poses at x_c: roots of M(gamma) on F_y = G with dM/dgamma < 0."""
+        gammas = np.arange(-GAMMA_SCAN, GAMMA_SCAN + 0.5 * GAMMA_STEP, GAMMA_STEP)
+        ms = np.empty_like(gammas)
+        ds = np.empty_like(gammas)
+        mid = len(gammas) // 2
+        d = delta_guess
+        for order in (range(mid, len(gammas)), range(mid - 1, -1, -1)):
+            d = delta_guess
+            for i in order:
+                p = self.solve_delta(x_c, float(gammas[i]), d)
+                d = p.delta_max
+                ds[i] = d
+                ms[i] = p.M
+        out = []
+        for i in range(len(gammas) - 1):
+            if ms[i] > 0.0 >= ms[i + 1]:
+                frac = ms[i] / (ms[i] - ms[i + 1])
+                g = gammas[i] + frac * GAMMA_STEP
+                pose, stab = self.newton(x_c, ds[i] + frac * (ds[i + 1] - ds[i]), float(g))
+                if pose.converged and stab < 0.0:
+                    out.append(pose)
+        return out
+
+    # ------------------------------------------------------------------ continuation
+    def follow(self, xs: np.ndarray, footprint_hits_fold=None) -> list[Pose]:
+        """Poses along increasing ``xs`` (forward travel), through the jumps."""
+        flat = self.flat()
+        poses: list[Pose] = []
+        prev: Pose | None = None
+        prev2: Pose | None = None
+        for x in np.asarray(xs, dtype=np.float64):
+            x = float(x)
+            if footprint_hits_fold is not None and not footprint_hits_fold(x):
+                pose = Pose(x, flat.delta_max, 0.0, 0.0, flat.F_y, 0.0, flat.residual, flat.converged)
+                poses.append(pose)
+                prev2, prev = None, pose
+                continue
+            if prev is None:
+                prev = Pose(x, flat.delta_max, 0.0, 0.0, flat.F_y, 0.0, 0.0, True)
+            if self.model == 'T':
+                pose = self.solve_delta(x, 0.0, prev.delta_max)
+            else:
+                pose = self._next_g(x, prev, prev2)
+            poses.append(pose)
+            prev2, prev = prev, pose
+        return poses
+
+    def _next_g(self, x: float, prev: Pose, prev2: Pose | None) -> Pose:
+        d_guess, g_guess = prev.delta_max, prev.gamma
+        if prev2 is not None and not prev.jumped:
+            d_guess = 2 * prev.delta_max - prev2.delta_max
+            g_guess = 2 * prev.gamma - prev2.gamma
+        pose, stab = self.newton(x, d_guess, g_guess)
+        if pose.converged and stab < 0.0 and abs(pose.gamma - g_guess) < JUMP:
+            return pose
+        # the branch ended or Newton failed: take the stable pose nearest the old branch
+        candidates = self.stable_poses(x, prev.delta_max)
+        if not candidates:
+            return Pose(x, pose.delta_max, pose.gamma, pose.F_x, pose.F_y, pose.M, pose.residual,
+                        False, True)
+        best = min(candidates, key=lambda p: abs(p.gamma - prev.gamma))
+        jumped = abs(best.gamma - prev.gamma) > JUMP
+        return Pose(best.x_c, best.delta_max, best.gamma, best.F_x, best.F_y, best.M,
+                    best.residual, best.converged, jumped)
