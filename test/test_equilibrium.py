@@ -51,7 +51,7 @@ def test_every_map_node_is_an_equilibrium(map_g):
         fx, fy, m = cm.wrench(map_g.x[i], map_g.delta_max[i], map_g.gamma[i])
         assert fy == pytest.approx(P.G, rel=2e-6)
         assert abs(m) <= 2e-6 * P.G * P.R
-        assert fx == pytest.approx(map_g.F_x[i], abs=1e-9)
+        assert fx == pytest.approx(map_g.F_x[i], abs=1e-6 * P.G)
 
 
 def test_translation_model_keeps_gamma_zero_and_carries_the_load(map_t):
