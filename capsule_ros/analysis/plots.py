@@ -1,0 +1,76 @@
+"""Figures a person would rather look at than read (matplotlib, no display needed)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _pyplot().close(fig)
+    return path
+
+
+def plot_force_curve(curves: Mapping[str, Mapping[str, np.ndarray]], path: str | Path,
+                     folds: Sequence = ()) -> Path:
+    """-F_x and gamma (and delta_max) against x_c, in mm and mN, like Figs. 6-7.
+
+    ``curves`` maps a label (e.g. 'Analytical-G') to columns x_c, F_x, gamma, delta_max (SI).
+    """
+    plt = _pyplot()
+    fig, (ax_f, ax_g, ax_d) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
+    colours = {'G': 'tab:red', 'T': 'tab:blue'}
+    for label, c in curves.items():
+        colour = colours.get(label[-1], None)
+        x = np.asarray(c['x_c']) * 1e3
+        ax_f.plot(x, -np.asarray(c['F_x']) * 1e3, color=colour, label=label)
+        ax_g.plot(x, np.asarray(c['gamma']), color=colour, label=label)
+        ax_d.plot(x, np.asarray(c['delta_max']) * 1e3, color=colour, label=label)
+    for fold in folds:
+        for ax in (ax_f, ax_g, ax_d):
+            ax.axvspan((fold.x_b - fold.w) * 1e3, (fold.x_b + fold.w) * 1e3, color='0.9', zorder=0)
+    ax_f.set_ylabel('resisting force $-F_x$ [mN]')
+    ax_g.set_ylabel(r'pitch $\gamma$ [rad]')
+    ax_d.set_ylabel(r'$\delta_{max}$ [mm]')
+    ax_d.set_xlabel('capsule position $x_c$ (head centre) [mm]')
+    for ax in (ax_f, ax_g, ax_d):
+        ax.axhline(0.0, color='0.5', lw=0.6)
+        ax.grid(alpha=0.3)
+    ax_f.legend()
+    ax_f.set_title('Resistance of the fold (shaded: fold extent)')
+    return _save(fig, path)
+
+
+def plot_time_series(series: Mapping[str, np.ndarray], path: str | Path, title: str = '') -> Path:
+    """x_c and x_m against time, and the phase portrait (x_r, v_r)."""
+    plt = _pyplot()
+    fig, (ax_t, ax_p) = plt.subplots(1, 2, figsize=(12, 4.5))
+    t = np.asarray(series['t'])
+    ax_t.plot(t, np.asarray(series['x_c']) * 1e3, color='tab:red', label='$x_c$ (shell)')
+    ax_t.plot(t, np.asarray(series['x_m']) * 1e3, color='tab:blue', lw=0.8, label='$x_m$ (inner mass)')
+    ax_t.set_xlabel('time [s]')
+    ax_t.set_ylabel('displacement [mm]')
+    ax_t.legend()
+    ax_t.grid(alpha=0.3)
+    x_r = (np.asarray(series['x_m']) - np.asarray(series['x_c'])) * 1e3
+    v_r = np.asarray(series['v_m']) - np.asarray(series['v_c'])
+    ax_p.plot(x_r, v_r, color='k', lw=0.5)
+    ax_p.set_xlabel('relative displacement $x_r$ [mm]')
+    ax_p.set_ylabel('relative velocity $v_r$ [m/s]')
+    ax_p.set_title('phase portrait')
+    ax_p.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
