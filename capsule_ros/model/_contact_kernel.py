@@ -301,19 +301,27 @@ def _newton2(x_c, d0, g0, G, R, L, E, H, fx, fh, fw, gx, gw, panel, tol, max_ite
     mscale = G * R
     res = 1e300
     stab = 0.0
+    a12 = 0.0
+    a22 = 0.0
+    last = 1e300
     for it in range(max_iter):
         _wrench(x_c, d, g, R, L, E, H, fx, fh, fw, gx, gw, panel, out)
         r1 = (out[1] - G) / G
         r2 = out[2] / mscale
-        _wrench(x_c, d, g + hg, R, L, E, H, fx, fh, fw, gx, gw, panel, op)
-        a11 = out[4] / G
-        a12 = (op[1] - out[1]) / hg / G
-        a21 = out[5] / mscale
-        a22 = (op[2] - out[2]) / hg / mscale
-        stab = a22 - a21 * a12 / a11 if a11 != 0.0 else 0.0
         res = max(abs(r1), abs(r2))
+        a11 = out[4] / G
+        a21 = out[5] / mscale
+        # the d/d delta column is analytic; the d/d gamma column is a finite difference,
+        # refreshed only when convergence slows (a chord step costs one evaluation)
+        # (the stability slope may use the gamma column of the previous iterate)
+        if it == 0 or (res > 0.1 * last and res > tol):
+            _wrench(x_c, d, g + hg, R, L, E, H, fx, fh, fw, gx, gw, panel, op)
+            a12 = (op[1] - out[1]) / hg / G
+            a22 = (op[2] - out[2]) / hg / mscale
+        stab = a22 - a21 * a12 / a11 if a11 != 0.0 else 0.0
         if res <= tol:
             return d, g, out[0], out[1], out[2], res, stab, it
+        last = res
         det = a11 * a22 - a12 * a21
         if det == 0.0 or a11 <= 0.0:
             break
