@@ -150,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: modules that add subcommands with ``register(subparsers)``
+ANALYSIS_COMMAND_MODULES = ('capsule_ros.analysis.sec33_cli', 'capsule_ros.analysis.bag_cli')
+
+
 def _add_optional_commands(sub) -> None:
     """Subcommands living in other modules (ROS launcher, analysis), when present."""
     from importlib import import_module
@@ -161,8 +165,9 @@ def _add_optional_commands(sub) -> None:
                                        '(where ros2 launch is not available)')
         launcher.add_arguments(p)
         p.set_defaults(func=launcher.run)
-    if find_spec('capsule_ros.analysis.commands') is not None:
-        import_module('capsule_ros.analysis.commands').register(sub)
+    for name in ANALYSIS_COMMAND_MODULES:
+        if find_spec(name) is not None:
+            import_module(name).register(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
