@@ -1,0 +1,292 @@
+"""ROS-free core of the simulator node: the force schedule and the chunked integration.
+
+Time is kept in integer nanoseconds (the resolution of ROS stamps) so that
+comparisons between stamps, ticks and edges are exact.
+
+Determinism: the integration is cut into chunks whose ends are the union of
+a fixed tick grid (every ``CHUNK_TICKS`` publish periods) and the stamps of
+the force changes.  Neither depends on wall-clock timing, so the same force
+schedule gives bit-identical states at any real-time factor.
+"""
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..model.dynamics import Dynamics, State
+from ..model.params import CapsuleParams
+from ..model.resistance import ResistanceMap
+
+NS = 1_000_000_000
+#: ticks per integration chunk (the deterministic grid); 10 ms at 1 kHz
+CHUNK_TICKS = 10
+#: names of the values in ``capsule/state`` (sensor_msgs/JointState ``name`` / ``position``)
+STATE_NAMES = ('x_c', 'v_c', 'x_m', 'v_m', 'x_r', 'v_r', 'F_e', 'F_i', 'F_x', 'F_y', 'M', 'F_f',
+               'F_resist', 'delta_max', 'gamma', 'stuck', 'late_forces')
+#: placeholder penetration of the flat map used when no contact-model map is available [m]
+FLAT_DELTA0 = 2.3e-5
+
+
+class _GridCachedMap(ResistanceMap):
+    """A ResistanceMap whose grid ``x`` is computed once (it is read on every derived() call)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, '_grid', self.x0 + self.dx * np.arange(len(self.F_x)))
+
+    @property
+    def x(self) -> np.ndarray:  # type: ignore[override]
+        return self._grid
+
+
+def load_map(params: CapsuleParams, model: str) -> ResistanceMap:
+    """The resistance map: ``capsule_ros.mapcache.load_or_build`` (cached on disk), else flat tissue."""
+    try:
+        from .. import mapcache  # type: ignore[attr-defined]
+    except ImportError:
+        mapcache = None
+    if mapcache is not None and hasattr(mapcache, 'load_or_build'):
+        rmap = mapcache.load_or_build(params, model=model)
+    else:
+        rmap = ResistanceMap.flat_map(params.G, FLAT_DELTA0, model=model)
+    return _GridCachedMap(**{f.name: getattr(rmap, f.name) for f in dataclasses.fields(rmap)})
+
+
+class ForceSchedule:
+    """``F_e`` against time from ``coil/force`` messages ("value holds from stamp on").
+
+    ``horizon_ns`` is the latest stamp received: with the handshake on, the
+    simulator never integrates past it.  After :meth:`reset` with
+    ``wait_epoch`` the schedule ignores everything until a message stamped at
+    exactly the epoch time (0) arrives, so messages still in flight from
+    before a reset cannot leak into the new run.
+    """
+
+    def __init__(self) -> None:
+        self.reset(epoch_ns=None)
+        self.late_count = 0
+
+    def reset(self, epoch_ns: int | None) -> None:
+        self.times: list[int] = []
+        self.values: list[float] = []
+        self.horizon_ns = -1
+        self.epoch_ns = epoch_ns  # None: accept everything
+
+    def receive(self, stamp_ns: int, value: float, now_ns: int) -> str:
+        """Add one message; returns 'ok', 'late' (stamp before now: applied at now) or 'ignored'."""
+        if self.epoch_ns is not None:
+            if stamp_ns != self.epoch_ns:
+                return 'ignored'
+            self.epoch_ns = None
+        status = 'ok'
+        if stamp_ns < now_ns:
+            status = 'late'
+            self.late_count += 1
+            stamp_ns = now_ns
+        i = bisect.bisect_left(self.times, stamp_ns)
+        if i < len(self.times) and self.times[i] == stamp_ns:
+            self.values[i] = value            # same stamp: the latest message wins
+        else:
+            self.times.insert(i, stamp_ns)
+            self.values.insert(i, value)
+        if status == 'ok' or stamp_ns > self.horizon_ns:
+            self.horizon_ns = max(self.horizon_ns, stamp_ns)
+        return status
+
+    @property
+    def waiting_epoch(self) -> bool:
+        return self.epoch_ns is not None
+
+    def value_at(self, t_ns: int) -> float:
+        i = bisect.bisect_right(self.times, t_ns) - 1
+        return self.values[i] if i >= 0 else 0.0
+
+    def values_at(self, t_ns: np.ndarray) -> np.ndarray:
+        if not self.times:
+            return np.zeros(len(t_ns))
+        idx = np.searchsorted(np.asarray(self.times, dtype=np.int64), t_ns, side='right') - 1
+        vals = np.asarray(self.values)
+        return np.where(idx >= 0, vals[np.maximum(idx, 0)], 0.0)
+
+    def next_after(self, t_ns: int) -> int | None:
+        i = bisect.bisect_right(self.times, t_ns)
+        return self.times[i] if i < len(self.times) else None
+
+    def known_at(self, t_ns: int) -> bool:
+        """The force at ``t_ns`` is determined (handshake): a stamp >= t_ns has arrived."""
+        return self.horizon_ns >= t_ns
+
+    def prune(self, t_ns: int) -> None:
+        """Forget changes before the one in effect at ``t_ns``."""
+        i = bisect.bisect_right(self.times, t_ns) - 1
+        if i > 0:
+            del self.times[:i]
+            del self.values[:i]
+
+
+@dataclass
+class Chunk:
+    """Ticks computed ahead of their publication."""
+
+    ticks_ns: np.ndarray          #: int64 stamps of the samples
+    k: np.ndarray                 #: tick indices
+    samples: np.ndarray           #: (n, 5) t, x_m, v_m, x_c, v_c
+    values: np.ndarray            #: (n, len(STATE_NAMES))
+    pose: np.ndarray              #: (n, 4) x, z, qy, qw of the centre of mass
+    events: np.ndarray            #: dynamics EVENT_DTYPE records (all, in time order)
+    pos: int = 0                  #: next row to publish
+    rows: list | None = None      #: ``values`` as Python lists (made when first published)
+    pose_rows: list | None = None
+
+    def __len__(self) -> int:
+        return len(self.ticks_ns)
+
+
+@dataclass
+class TickGrid:
+    """Publication ticks: ``t_k = base_ns + round((k - base_k) / rate)`` [ns]."""
+
+    rate: float
+    base_ns: int = 0
+    base_k: int = 0
+
+    def t(self, k: int | np.ndarray) -> Any:
+        if isinstance(k, np.ndarray):
+            return self.base_ns + np.rint((k - self.base_k) * (NS / self.rate)).astype(np.int64)
+        return self.base_ns + round((k - self.base_k) * NS / self.rate)
+
+    def first_after(self, t_ns: int) -> int:
+        """Smallest tick index with t_k > t_ns."""
+        k = self.base_k + math.floor((t_ns - self.base_ns) * self.rate / NS)
+        while self.t(k) <= t_ns:
+            k += 1
+        while k - 1 >= self.base_k and self.t(k - 1) > t_ns:
+            k -= 1
+        return k
+
+    def rebase(self, k: int, rate: float) -> None:
+        self.base_ns, self.base_k, self.rate = self.t(k), k, rate
+
+
+@dataclass
+class SimCore:
+    """Parameters, dynamics, state and tick grid of one simulation run."""
+
+    params: CapsuleParams
+    model: str
+    rmap: ResistanceMap
+    initial_position: float
+    rate: float
+    dyn: Dynamics = field(init=False)
+    state: State = field(init=False)
+    grid: TickGrid = field(init=False)
+    t_ns: int = field(init=False)        #: integration time of ``state``
+    next_k: int = field(init=False)      #: next tick to compute
+
+    def __post_init__(self) -> None:
+        self.dyn = Dynamics(self.params, self.rmap)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = self.dyn.initial_state(x_c=self.initial_position)
+        self.grid = TickGrid(self.rate)
+        self.t_ns = 0
+        self.next_k = 0
+
+    def swap(self, params: CapsuleParams, model: str, rmap: ResistanceMap) -> None:
+        """New physics from the current state on (at a chunk boundary)."""
+        self.params, self.model, self.rmap = params, model, rmap
+        self.dyn = Dynamics(params, rmap)
+
+    def set_rate(self, rate: float) -> None:
+        """New publish rate from the next tick to compute on."""
+        if rate != self.grid.rate:
+            self.grid.rebase(self.next_k, rate)
+            self.rate = rate
+
+    def initial_chunk(self, schedule: ForceSchedule) -> Chunk:
+        """Tick 0: the initial state."""
+        s = self.state
+        samples = np.array([[s.t, s.x_m, s.v_m, s.x_c, s.v_c]])
+        ticks = np.array([self.grid.t(0)], dtype=np.int64)
+        self.next_k = 1
+        return self._make_chunk(ticks, np.array([0]), samples, schedule, np.empty(0, dtype=_ev_dtype()))
+
+    def next_boundary(self, schedule: ForceSchedule, sync: bool, end_ns: int | None) -> int | None:
+        """End of the next chunk, or None when it cannot be computed yet (handshake) or the run ended."""
+        t = self.t_ns
+        if end_ns is not None and t >= end_ns:
+            return None
+        k_next = self.grid.first_after(t)
+        rel = k_next - self.grid.base_k
+        k_grid = self.grid.base_k + -(-rel // CHUNK_TICKS) * CHUNK_TICKS  # ceil to the grid
+        b = self.grid.t(k_grid)
+        e = schedule.next_after(t)
+        if e is not None and e < b:
+            b = e
+        if end_ns is not None and end_ns < b:
+            b = end_ns
+        if sync and not schedule.known_at(b):
+            return None
+        return b
+
+    def advance(self, schedule: ForceSchedule, b_ns: int) -> Chunk:
+        """Integrate to ``b_ns`` (constant F_e inside: chunk ends include every edge)."""
+        t0 = self.t_ns
+        k1 = self.grid.first_after(b_ns)          # ticks < k1 have t <= b
+        ks = np.arange(self.next_k, k1, dtype=np.int64)
+        ticks = self.grid.t(ks) if len(ks) else np.empty(0, dtype=np.int64)
+        sample_t = ticks * 1e-9
+        f = schedule.value_at(t0)
+        res = self.dyn.advance(self.state, b_ns * 1e-9, forcing=[(t0 * 1e-9, f)],
+                               sample_times=sample_t)
+        self.state = res.state
+        self.t_ns = b_ns
+        self.next_k = k1
+        chunk = self._make_chunk(ticks, ks, res.samples, schedule, res.events)
+        schedule.prune(b_ns)
+        return chunk
+
+    def _make_chunk(self, ticks: np.ndarray, ks: np.ndarray, samples: np.ndarray,
+                    schedule: ForceSchedule, events: np.ndarray) -> Chunk:
+        n = len(ticks)
+        values = np.empty((n, len(STATE_NAMES)))
+        pose = np.empty((n, 4))
+        if n:
+            f_e = schedule.values_at(ticks)
+            d = self.dyn.derived(samples, f_e)
+            x_c = samples[:, 3]
+            gamma = d['gamma']
+            cols = {'x_c': x_c, 'v_c': samples[:, 4], 'x_m': samples[:, 1], 'v_m': samples[:, 2],
+                    'F_e': f_e, 'F_resist': d['F_x'] + d['F_f'],
+                    'stuck': d['stuck'].astype(np.float64), 'late_forces': float(schedule.late_count)}
+            for j, name in enumerate(STATE_NAMES):
+                values[:, j] = cols[name] if name in cols else d[name]
+            R, L = self.params.R, self.params.L
+            pose[:, 0] = x_c - L * np.cos(gamma) / 2.0                        # eq. (13): centre of mass
+            pose[:, 1] = R - d['delta_max'] + L * np.sin(gamma) / 2.0         # eq. (13)
+            pose[:, 2] = -np.sin(gamma / 2.0)                                 # rotation about -y by gamma
+            pose[:, 3] = np.cos(gamma / 2.0)
+        return Chunk(ticks, ks, samples, values, pose, events)
+
+
+def _ev_dtype():
+    from ..model.dynamics import EVENT_DTYPE
+    return EVENT_DTYPE
+
+
+def event_name(kind: int) -> str:
+    from ..model.dynamics import EventKind
+    try:
+        return EventKind(int(kind)).name.lower()
+    except ValueError:
+        return f'kind_{int(kind)}'
+
+
+__all__ = ['ForceSchedule', 'SimCore', 'Chunk', 'TickGrid', 'STATE_NAMES', 'CHUNK_TICKS', 'load_map',
+           'event_name', 'NS']

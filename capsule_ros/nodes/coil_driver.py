@@ -1,0 +1,285 @@
+"""Coil driver node: the square-wave excitation force of eq. (28) on ``coil/force``.
+
+The node runs on simulation time (``use_sim_time`` true unless set) and
+publishes the *edges* of the wave ahead of time: each ``coil/force`` message
+(geometry_msgs/WrenchStamped, ``force.x`` = ``F_e`` in N) says "``F_e`` holds
+from ``header.stamp`` on".  Messages go out in stamp order, at most
+``max_ahead`` of them (default 6, below the keep-last-10 queue) later than the
+current simulation time and no further than ``lookahead`` seconds ahead.  The
+simulator's handshake (``coil_sync``) never integrates past the latest stamp it
+has received, so the force is known exactly, whatever the real-time factor.
+While the force is constant (amplitude 0 or ``enabled`` false) the driver sends
+a "hold" message (the same value) every ``hold_interval`` seconds of sim time.
+
+Changes of ``amplitude``, ``frequency``, ``duty_cycle`` or ``enabled``
+(parameters, or the topics ``coil/amplitude``, ``coil/frequency``,
+``coil/duty_cycle``) take effect at the first period start not yet published:
+the new wave starts a fresh period there (F_e = P_d for D*T, then 0).  Nothing
+already published is taken back.  A time jump backwards (simulator reset or
+restart) restarts the wave at the new time with a fresh period.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from ._common import declare, finite_float, ns_to_time, prepare_environment, run_node
+
+prepare_environment()
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
+from rclpy.clock import Clock, ClockType  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+from ..model.params import Excitation, ParameterError  # noqa: E402
+
+__all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
+
+NODE_NAME = 'coil_driver'
+#: upper frequency limit of this driver: 2 f messages per second of sim time must stay cheap
+MAX_FREQUENCY = 1000.0
+MAX_AMPLITUDE = 10.0
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Wave:
+    """What the driver should generate: eq. (28) or, when ``on`` is false, F_e = 0."""
+
+    amplitude: float = 0.0
+    frequency: float = 20.0
+    duty_cycle: float = 0.5
+    on: bool = True
+
+    @property
+    def active(self) -> bool:
+        return self.on and self.amplitude > 0.0
+
+
+def check_value(name: str, value: Any) -> float:
+    """Validate one of amplitude/frequency/duty_cycle; ParameterError names the value."""
+    v = finite_float(value)
+    if v is None:
+        raise ParameterError(f'{name} must be a finite number, got {value!r}')
+    if name == 'amplitude' and not 0.0 <= v <= MAX_AMPLITUDE:
+        raise ParameterError(f'amplitude = {v!r} N is out of range [0, {MAX_AMPLITUDE}]')
+    if name == 'frequency' and not 0.0 < v <= MAX_FREQUENCY:
+        raise ParameterError(f'frequency = {v!r} Hz is out of range (0, {MAX_FREQUENCY}]')
+    if name == 'duty_cycle' and not 0.0 < v < 1.0:
+        raise ParameterError(f'duty_cycle = {v!r} is out of range (0, 1)')
+    Excitation(**{name: v})  # the model's own check, eq. (28)
+    return v
+
+
+class WaveSchedule:
+    """Edges of eq. (28) in integer nanoseconds, generated in order, ahead of time (no ROS)."""
+
+    def __init__(self, wave: Wave, hold_interval_ns: int = 50_000_000) -> None:
+        self.wave = wave
+        self.pending: Wave | None = None
+        self.hold_interval_ns = int(hold_interval_ns)
+        self.restart(0)
+
+    def restart(self, t_ns: int) -> None:
+        """Start a fresh period (or hold) at ``t_ns``; nothing published counts any more."""
+        if self.pending is not None:
+            self.wave, self.pending = self.pending, None
+        self.origin_ns = int(t_ns)
+        self.n = 0                 # period (or hold) index since origin
+        self.falling = False       # next edge is the fall inside period n
+        self.next_ns = int(t_ns)   # stamp of the next message
+        self.published: list[int] = []
+
+    def request(self, wave: Wave) -> None:
+        """A new wave, used from the next period (or hold) start not yet published."""
+        self.pending = None if wave == self.wave else wave
+
+    def _period_start(self, n: int) -> int:
+        if self.wave.active:
+            return self.origin_ns + round(n * NS / self.wave.frequency)
+        return self.origin_ns + n * self.hold_interval_ns
+
+    def _emit(self) -> tuple[int, float]:
+        t = self.next_ns
+        if not self.falling and self.pending is not None:  # a period start: switch wave here
+            self.wave, self.pending = self.pending, None
+            self.origin_ns, self.n = t, 0
+        w = self.wave
+        if not w.active:
+            value = 0.0
+            self.n += 1
+            self.next_ns = self._period_start(self.n)
+        elif not self.falling:
+            value = w.amplitude                                               # eq. (28): P_d on [0, DT)
+            self.falling = True
+            self.next_ns = self.origin_ns + round((self.n + w.duty_cycle) * NS / w.frequency)
+        else:
+            value = 0.0                                                       # eq. (28): 0 on [DT, T)
+            self.falling = False
+            self.n += 1
+            self.next_ns = self._period_start(self.n)
+        self.published.append(t)
+        return t, value
+
+    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int) -> list[tuple[int, float]]:
+        """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``."""
+        self.published = [s for s in self.published if s > now_ns]
+        if now_ns > self.next_ns:  # fell behind (late start, no handshake): restart at now
+            self.restart(now_ns)
+        out: list[tuple[int, float]] = []
+        while self.next_ns <= now_ns + lookahead_ns and len(self.published) < max_ahead:
+            out.append(self._emit())
+        # always keep at least one message ahead of now, or a waiting simulator stalls
+        while not any(s > now_ns for s in self.published) and len(self.published) < max_ahead + 1:
+            out.append(self._emit())
+        return out
+
+
+class CoilDriver(Node):
+    """rclpy node around :class:`WaveSchedule`."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
+            self.set_parameters([Parameter('use_sim_time', value=True)])
+        self.exit_code = 0
+        self.add_on_set_parameters_callback(self._validate)
+        amp = declare(self, 'amplitude', 0.0, 'P_d of eq. (28) [N], >= 0', lo=0.0, hi=MAX_AMPLITUDE)
+        freq = declare(self, 'frequency', 20.0, '1/T of eq. (28) [Hz], > 0', lo=0.0, hi=MAX_FREQUENCY)
+        duty = declare(self, 'duty_cycle', 0.5, 'duty cycle D of eq. (28), 0 < D < 1', lo=0.0, hi=1.0)
+        on = declare(self, 'enabled', True, 'false = F_e held at 0')
+        self.lookahead = declare(self, 'lookahead', 0.25,
+                                 'how far ahead of sim time edges are published [s]', lo=0.0, hi=100.0)
+        self.max_ahead = declare(self, 'max_ahead', 8,
+                                 'max. messages published later than the current sim time',
+                                 lo=2, hi=9, integer=True)
+        hold = declare(self, 'hold_interval', 0.05,
+                       'sim time between hold messages while F_e is constant [s]', lo=1e-4, hi=100.0)
+        self.simulator_node = declare(self, 'simulator_node', 'capsule_simulator',
+                                      'wait until this node subscribes coil/force (empty: any subscriber)')
+        self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
+        self.add_post_set_parameters_callback(self._applied)
+        self.pub = self.create_publisher(WrenchStamped, 'coil/force', 10)
+        self.msg = WrenchStamped()
+        self.msg.header.frame_id = 'capsule'
+        for name in ('amplitude', 'frequency', 'duty_cycle'):
+            self.create_subscription(Float64, f'coil/{name}',
+                                     lambda m, n=name: self._on_topic(n, m.data), 10)
+        self.spin_pause = 0.002   # [s] between callbacks: bounds the /clock work (see spin_with)
+        self.matched = False
+        self._last_match_check = 0.0
+        self.last_now: int | None = None
+        self.sent = 0
+        self.timer = self.create_timer(0.002, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'coil driver: P_d={amp} N, f={freq} Hz, D={duty}, enabled={on}; '
+            f'sim time={self.get_parameter("use_sim_time").value}')
+
+    # --- inputs --------------------------------------------------------------------
+    def _on_topic(self, name: str, value: float) -> None:
+        try:
+            check_value(name, value)
+        except ParameterError as exc:
+            self.get_logger().warning(f'coil/{name}: refused value {value!r} ({exc}); keeping '
+                                      f'{self.get_parameter(name).value!r}')
+            return
+        res = self.set_parameters([Parameter(name, value=float(value))])[0]
+        if not res.successful:
+            self.get_logger().warning(f'coil/{name}: refused value {value!r} ({res.reason})')
+
+    def _validate(self, params: list[Any]) -> Any:
+        for p in params:
+            if p.name in ('amplitude', 'frequency', 'duty_cycle'):
+                try:
+                    check_value(p.name, p.value)
+                except ParameterError as exc:
+                    self.get_logger().warning(f'parameter {p.name}: refused value {p.value!r} ({exc})')
+                    return SetParametersResult(successful=False, reason=str(exc))
+            elif p.name in ('lookahead', 'hold_interval'):
+                v = finite_float(p.value)
+                if v is None or v <= 0.0:
+                    reason = f'{p.name} must be a finite number > 0, got {p.value!r}'
+                    self.get_logger().warning(f'parameter {p.name}: refused value {p.value!r}')
+                    return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params: list[Any]) -> None:
+        names = {p.name for p in params}
+        if names & {'amplitude', 'frequency', 'duty_cycle', 'enabled'}:
+            g = self.get_parameter
+            wave = Wave(float(g('amplitude').value), float(g('frequency').value),
+                        float(g('duty_cycle').value), bool(g('enabled').value))
+            self.schedule.request(wave)
+            self.get_logger().info(f'excitation change requested: {wave} (from the next period start)')
+        if 'lookahead' in names:
+            self.lookahead = float(self.get_parameter('lookahead').value)
+        if 'max_ahead' in names:
+            self.max_ahead = int(self.get_parameter('max_ahead').value)
+        if 'hold_interval' in names:
+            self.schedule.hold_interval_ns = round(float(self.get_parameter('hold_interval').value) * NS)
+
+    # --- output --------------------------------------------------------------------
+    def _simulator_listening(self) -> bool:
+        if self.pub.get_subscription_count() < 1:
+            return False
+        if not self.simulator_node:
+            return True
+        infos = self.get_subscriptions_info_by_topic(self.pub.topic_name)
+        return any(i.node_name == self.simulator_node for i in infos) and \
+            self.pub.get_subscription_count() >= len(infos)
+
+    def _pump(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self.last_now is not None and now < self.last_now:
+            self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
+            self.schedule.restart(now)
+            self.spin_pause = 0.002   # [s] between callbacks: bounds the /clock work (see spin_with)
+        self.matched = False
+        self._last_match_check = 0.0
+        self.last_now = now
+        if not self.matched:
+            wall = time.monotonic()
+            if wall - self._last_match_check < 0.02:   # graph queries are slow: ~50 Hz
+                return
+            self._last_match_check = wall
+            self.matched = self._simulator_listening()
+            if not self.matched:
+                return
+        for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead):
+            ns_to_time(t_ns, self.msg.header.stamp)
+            self.msg.wrench.force.x = value
+            self.pub.publish(self.msg)
+            self.sent += 1
+
+    def spin_with(self, executor: Any) -> None:
+        """Spin with a pause between callbacks (at most ~500/s).
+
+        The /clock subscription of use_sim_time is best effort with depth 1: while
+        this node pauses, newer clocks overwrite older ones in the reader, so a
+        10 kHz /clock costs this process a few hundred callbacks per second,
+        not a whole core.
+        """
+        from rclpy.executors import ExternalShutdownException
+        from rclpy._rclpy_pybind11 import RCLError
+        while self.context.ok():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, RCLError):
+                if self.context.ok():
+                    raise
+                break
+            time.sleep(self.spin_pause)
+
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(CoilDriver, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,545 @@
+"""Simulator node ``capsule_simulator``: integrates eqs. (28)-(31) and publishes the state.
+
+Outputs (all stamped in simulation time, default QoS), one set per tick of
+``publish_rate`` Hz of sim time, in this order: ``capsule/impacts`` (only when
+events happened since the last tick), ``capsule/pose``, ``capsule/pitch``,
+``capsule/resisting_force``, ``capsule/state``, then ``/clock``.
+
+* ``capsule/state`` (sensor_msgs/JointState): ``name`` lists the quantities of
+  :data:`STATE_NAMES` and ``position`` holds their values (SI units):
+  ``x_c v_c x_m v_m x_r v_r F_e F_i F_x F_y M F_f F_resist delta_max gamma stuck
+  late_forces``; ``F_resist = F_x + F_f`` (contact plus friction), ``stuck`` 1/0,
+  ``late_forces`` the number of ``coil/force`` messages stamped in the past.
+* ``capsule/impacts`` (diagnostic_msgs/DiagnosticArray): one DiagnosticStatus
+  per switching event of the dynamics since the previous tick (impact start/end
+  at the front/rear constraint, stick, break-away, reversal); ``name`` is the
+  kind (e.g. ``front_impact_start``), ``values`` hold ``t``, ``x_c``, ``x_r``,
+  ``v_r`` as exact decimal strings; the header stamp is the tick's.
+
+Inputs: ``coil/force`` (WrenchStamped, ``force.x`` = F_e from ``header.stamp``
+on), ``capsule_recorder/progress`` (rosgraph_msgs/Clock, for back-pressure).
+Services ``~/pause`` (SetBool), ``~/step`` and ``~/reset`` (Trigger).
+See the module docstrings of :mod:`._simcore` and the README for the handshake.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from typing import Any
+
+from ._common import declare, finite_float, ns_to_time, prepare_environment, run_node, stamp_ns
+
+prepare_environment()
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
+
+from ..model.dynamics import EventKind  # noqa: E402
+from ..model.params import FOLD_KEYS, PARAMETER_SPECS, TABLE1, CapsuleParams, ParameterError  # noqa: E402
+from ._rawmsg import RawTemplate  # noqa: E402
+from ._simcore import NS, STATE_NAMES, Chunk, ForceSchedule, SimCore, event_name, load_map  # noqa: E402
+
+__all__ = ['Simulator', 'main', 'STATE_NAMES']
+
+NODE_NAME = 'capsule_simulator'
+PHYSICAL = tuple(s.name for s in PARAMETER_SPECS) + FOLD_KEYS
+_SPECS = {s.name: s for s in PARAMETER_SPECS}
+MAX_RATE = 100_000.0
+#: a real-time tick later than this re-anchors the schedule instead of catching up in a burst
+MAX_LATENESS = 0.5
+
+
+class Simulator(Node):
+    """The ``capsule_simulator`` node; the integration runs in its own loop thread."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code = 0
+        self._ready = False
+        self._phys = TABLE1.to_flat()
+        self.add_on_set_parameters_callback(self._validate)
+        for s in PARAMETER_SPECS:
+            self._phys[s.name] = declare(self, s.name, float(s.default), f'{s.doc} [{s.unit}]', lo=s.lo, hi=s.hi,
+                                         extra='' if not s.lo_open else f'> {s.lo}')
+        fold_doc = {'folds.position': 'fold centres x_b [m], eq. (1)', 'folds.height': 'fold heights h [m], eq. (1)',
+                    'folds.half_width': 'fold half-widths w [m], eq. (1)'}
+        for key in FOLD_KEYS:
+            self._phys[key] = list(declare(self, key, [float(v) for v in TABLE1.to_flat()[key]], fold_doc[key]))
+        self.model = declare(self, 'contact_model', 'G', '"G" (Analytical-G, with pitch) or "T" (translation only)')
+        x0 = declare(self, 'initial_position', 0.0, 'x_c at t = 0 (head-centre) [m]', lo=-10.0, hi=10.0)
+        rate = declare(self, 'publish_rate', 1000.0, 'ticks per second of simulation time [Hz]', lo=0.0, hi=MAX_RATE,
+                       extra='> 0')
+        self.rtf = declare(self, 'real_time_factor', 1.0, 'sim seconds per wall second; 0 = as fast as possible',
+                           lo=0.0, hi=1e6)
+        self.sync = declare(self, 'coil_sync', True,
+                            'handshake: never integrate past the latest coil/force stamp (false: plain force input)')
+        self.lead = declare(self, 'recorder_lead', 5, 'back-pressure: max. publish periods ahead of '
+                            'capsule_recorder/progress (0: off)', lo=0, hi=1_000_000, integer=True)
+        self.wait_recorder = declare(self, 'wait_for_recorder', False,
+                                     'hold at time zero until a recorder is up and subscribed')
+        self.end_time = declare(self, 'end_time', 0.0, 'stop and exit at this sim time [s] (0: run forever)',
+                                lo=0.0, hi=1e9)
+        try:
+            params = CapsuleParams.from_flat(self._phys, strict=True)
+        except ParameterError as exc:
+            raise ValueError(f'refused parameters: {exc}') from None
+        self._ready = True
+        t0 = time.perf_counter()
+        rmap = load_map(params, self.model)
+        self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
+        self.core = SimCore(params, self.model, rmap, float(x0), float(rate))
+        self.schedule = ForceSchedule()
+        self.schedule.reset(0 if self.sync else None)
+
+        # shared between the executor (callbacks) and the loop thread
+        self._cv = threading.Condition()
+        self._paused = False
+        self._step_req = 0
+        self._step_done = 0
+        self._reset_req = False
+        self._rate_req: float | None = None
+        self._physics_gen = 0
+        self._physics_ready: tuple[int, CapsuleParams, str, Any] | None = None
+        self._reanchor = True
+        self._stop = False
+        self._progress_ns = -1
+        self._progress_seen = 0.0   # wall time of the last change of progress
+        self._progress_pub = False
+        self._published_ns = -1     # last tick published
+        self._late_logged = 0
+        self.ticks_published = 0
+        self.handshake_waits = 0     # times the loop waited for a coil/force horizon
+        self.overruns = 0            # real-time ticks later than MAX_LATENESS (schedule re-anchored)
+        self._first_tick_wall: float | None = None
+
+        self._init_io()
+        self.add_post_set_parameters_callback(self._applied)
+        self._thread = threading.Thread(target=self._loop_guarded, name='capsule_sim_loop', daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ ROS I/O
+    def _init_io(self) -> None:
+        subs = MutuallyExclusiveCallbackGroup()
+        srvs = MutuallyExclusiveCallbackGroup()
+        q = 10
+        self.pub_clock = self.create_publisher(Clock, '/clock', q)
+        self.pub_pose = self.create_publisher(PoseStamped, 'capsule/pose', q)
+        self.pub_pitch = self.create_publisher(Float64, 'capsule/pitch', q)
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'capsule/resisting_force', q)
+        self.pub_state = self.create_publisher(JointState, 'capsule/state', q)
+        self.pub_events = self.create_publisher(DiagnosticArray, 'capsule/impacts', q)
+        self.create_subscription(WrenchStamped, 'coil/force', self._on_force, q, callback_group=subs)
+        self.create_subscription(Clock, 'capsule_recorder/progress', self._on_progress, q, callback_group=subs)
+        self.create_service(SetBool, '~/pause', self._srv_pause, callback_group=srvs)
+        self.create_service(Trigger, '~/step', self._srv_step, callback_group=srvs)
+        self.create_service(Trigger, '~/reset', self._srv_reset, callback_group=srvs)
+        self.create_timer(0.5, self._poll_graph, callback_group=subs)
+        # serialized templates (see _rawmsg): one struct.pack per message and tick
+        stamp = [('header.stamp.sec', 'i'), ('header.stamp.nanosec', 'I')]
+        self.t_clock = RawTemplate(Clock(), [('clock.sec', 'i'), ('clock.nanosec', 'I')])
+        pose = PoseStamped()
+        pose.header.frame_id = 'intestine'
+        self.t_pose = RawTemplate(pose, stamp + [('pose.position.x', 'd'), ('pose.position.z', 'd'),
+                                                 ('pose.orientation.y', 'd'), ('pose.orientation.w', 'd')])
+        self.t_pitch = RawTemplate(Float64(), [('data', 'd')])
+        wrench = WrenchStamped()
+        wrench.header.frame_id = 'intestine'
+        self.t_wrench = RawTemplate(wrench, stamp + [('wrench.force.x', 'd'), ('wrench.force.z', 'd'),
+                                                     ('wrench.torque.y', 'd')])
+        js = JointState()
+        js.header.frame_id = 'intestine'
+        js.name = list(STATE_NAMES)
+        js.position = [0.0] * len(STATE_NAMES)
+        self.t_state = RawTemplate(js, stamp + [(f'position[{k}]', 'd') for k in range(len(STATE_NAMES))])
+        self._pending_events: deque = deque()
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        value = finite_float(msg.wrench.force.x)
+        stamp = stamp_ns(msg.header.stamp)
+        if value is None or abs(value) > 1e3:
+            self.get_logger().warning(f'coil/force: refused force.x = {msg.wrench.force.x!r} N '
+                                      f'(stamp {stamp * 1e-9:.9f} s): must be finite, |F_e| <= 1000 N')
+            return
+        with self._cv:
+            status = self.schedule.receive(stamp, value, self.core.t_ns)
+            self._cv.notify_all()
+        if status == 'late':
+            n = self.schedule.late_count
+            if n == 1 or time.monotonic() - self._late_logged > 1.0:
+                self._late_logged = time.monotonic()
+                self.get_logger().warning(
+                    f'coil/force: stamp {stamp * 1e-9:.9f} s is before the simulation time '
+                    f'{self.core.t_ns * 1e-9:.9f} s: applied at once ({n} late message(s) so far)')
+
+    def _on_progress(self, msg: Clock) -> None:
+        with self._cv:
+            ns = stamp_ns(msg.clock)
+            if ns != self._progress_ns:
+                self._progress_ns = ns
+                self._progress_seen = time.monotonic()
+            self._progress_pub = True
+            self._cv.notify_all()
+
+    def _poll_graph(self) -> None:
+        present = self.count_publishers('capsule_recorder/progress') > 0
+        with self._cv:
+            self._progress_pub = present
+            self._cv.notify_all()
+
+    def _recorder_ready(self) -> bool:
+        if self.count_publishers('capsule_recorder/progress') == 0:
+            return False
+        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state)
+        if all(p.get_subscription_count() > 0 for p in pubs):
+            return True
+        first = getattr(self, '_recorder_first_seen', None)
+        if first is None:
+            self._recorder_first_seen = time.monotonic()
+            return False
+        return time.monotonic() - first > 2.0
+
+    # ------------------------------------------------------------------ services
+    def _srv_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        with self._cv:
+            self._paused = bool(req.data)
+            self._reanchor = True
+            self._cv.notify_all()
+            t = self._published_ns
+        res.success = True
+        res.message = f'{"paused" if req.data else "running"} at t = {max(t, 0) * 1e-9:.9f} s'
+        return res
+
+    def _srv_step(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self._cv:
+            if not self._paused:
+                res.success = False
+                res.message = 'step needs the simulation paused (call ~/pause with true first)'
+                return res
+            self._step_req += 1
+            target = self._step_req
+            self._cv.notify_all()
+            ok = self._cv.wait_for(lambda: self._step_done >= target or self._stop, timeout=10.0)
+            t = self._published_ns
+        res.success = bool(ok and not self._stop)
+        res.message = f't = {t * 1e-9:.9f} s' if res.success else 'step did not complete (waiting for coil/force?)'
+        return res
+
+    def _srv_reset(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        with self._cv:
+            self._reset_req = True
+            self._cv.notify_all()
+            ok = self._cv.wait_for(lambda: not self._reset_req or self._stop, timeout=10.0)
+        res.success = bool(ok)
+        res.message = 'reset to the initial state, t = 0' if ok else 'reset did not complete'
+        return res
+
+    # ------------------------------------------------------------------ parameters
+    def _validate(self, params: list[Any]) -> SetParametersResult:
+        changed = dict(self._phys)
+        touched = False
+        for p in params:
+            try:
+                if p.name in _SPECS:
+                    changed[p.name] = _SPECS[p.name].check(p.value)
+                    touched = True
+                elif p.name in FOLD_KEYS:
+                    vals = list(p.value)
+                    for v in vals:
+                        if finite_float(v) is None:
+                            raise ParameterError(f'{p.name} must hold finite numbers, got {v!r}')
+                    changed[p.name] = [float(v) for v in vals]
+                    touched = True
+                elif p.name == 'contact_model':
+                    if p.value not in ('G', 'T'):
+                        raise ParameterError(f'contact_model must be "G" or "T", got {p.value!r}')
+                elif p.name == 'publish_rate':
+                    v = finite_float(p.value)
+                    if v is None or not 0.0 < v <= MAX_RATE:
+                        raise ParameterError(f'publish_rate must be in (0, {MAX_RATE:g}] Hz, got {p.value!r}')
+                elif p.name in ('real_time_factor', 'end_time', 'initial_position'):
+                    v = finite_float(p.value)
+                    if v is None or (p.name != 'initial_position' and v < 0.0):
+                        raise ParameterError(f'{p.name} must be a finite number >= 0, got {p.value!r}')
+            except ParameterError as exc:
+                self.get_logger().warning(f'parameter {p.name}: refused value {p.value!r} ({exc})')
+                return SetParametersResult(successful=False, reason=str(exc))
+        if touched and self._ready:
+            try:
+                CapsuleParams.from_flat(changed, strict=True)
+            except ParameterError as exc:
+                self.get_logger().warning(f'parameters {", ".join(p.name for p in params)}: refused ({exc})')
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params: list[Any]) -> None:
+        rebuild = False
+        for p in params:
+            if p.name in PHYSICAL:
+                self._phys[p.name] = p.value if p.name in _SPECS else list(p.value)
+                rebuild = True
+            elif p.name == 'contact_model':
+                self.model = p.value
+                rebuild = True
+            elif p.name == 'publish_rate':
+                with self._cv:
+                    self._rate_req = float(p.value)
+            elif p.name == 'real_time_factor':
+                with self._cv:
+                    self.rtf = float(p.value)
+                    self._reanchor = True
+            elif p.name == 'coil_sync':
+                with self._cv:
+                    self.sync = bool(p.value)
+            elif p.name == 'recorder_lead':
+                self.lead = int(p.value)
+            elif p.name == 'end_time':
+                self.end_time = float(p.value)
+            elif p.name == 'initial_position':
+                self.core.initial_position = float(p.value)
+                self.get_logger().info('initial_position applies at the next reset')
+        if rebuild:
+            self._physics_gen += 1
+            gen, flat, model = self._physics_gen, dict(self._phys), self.model
+            threading.Thread(target=self._build_physics, args=(gen, flat, model), daemon=True).start()
+        with self._cv:
+            self._cv.notify_all()
+
+    def _build_physics(self, gen: int, flat: dict[str, Any], model: str) -> None:
+        try:
+            params = CapsuleParams.from_flat(flat, strict=True)
+            rmap = load_map(params, model)
+        except Exception as exc:  # noqa: BLE001 - keep the old physics, say why
+            self.get_logger().error(f'could not rebuild the resistance map: {exc}; keeping the old parameters')
+            return
+        with self._cv:
+            if gen == self._physics_gen:
+                self._physics_ready = (gen, params, model, rmap)
+                self._cv.notify_all()
+
+    # ------------------------------------------------------------------ loop thread
+    def _loop_guarded(self) -> None:
+        try:
+            self._loop()
+        except Exception as exc:  # noqa: BLE001
+            if not self._stop and self.context.ok():
+                self.get_logger().fatal(f'simulation loop stopped: {exc!r}')
+                self.exit_code = 1
+                self.context.try_shutdown()
+
+    def _wait(self, timeout: float) -> None:
+        with self._cv:
+            if not self._stop:
+                self._cv.wait(timeout)
+
+    def _loop(self) -> None:
+        chunk: Chunk | None = None
+        need_initial = True
+        blocked_since: float | None = None
+        last_clock_repeat = 0.0
+        wall_anchor = sim_anchor = 0.0
+        end_reported = False
+        if self.wait_recorder:
+            self.get_logger().info('waiting for a recorder (wait_for_recorder true)')
+            while not self._stop and not self._recorder_ready():
+                self._wait(0.05)
+            self.get_logger().info('recorder is up')
+        while not self._stop:
+            # --- requests from the services / parameters ---------------------------
+            with self._cv:
+                if self._reset_req:
+                    self.core.reset()
+                    self.schedule.reset(0 if self.sync else None)
+                    self._pending_events.clear()
+                    self._progress_ns = -1
+                    chunk = None
+                    need_initial = True
+                    self._reset_req = False
+                    self._reanchor = True
+                    end_reported = False
+                    self._publish_clock(0)
+                    self._cv.notify_all()
+                    self.get_logger().info('reset: initial state, t = 0')
+                buffer_empty = chunk is None or chunk.pos >= len(chunk)
+                if buffer_empty and self._physics_ready is not None:
+                    _, params, model, rmap = self._physics_ready
+                    self._physics_ready = None
+                    self.core.swap(params, model, rmap)
+                    self.get_logger().info(f'new physical parameters in effect from t = {self.core.t_ns * 1e-9:.6f} s')
+                if buffer_empty and self._rate_req is not None:
+                    self.core.set_rate(self._rate_req)
+                    self._rate_req = None
+                paused, stepping = self._paused, self._step_req > self._step_done
+                sync = self.sync
+            if paused and not stepping and not need_initial:
+                self._wait(0.1)
+                continue
+            # --- the next tick to publish ------------------------------------------
+            if need_initial:
+                with self._cv:
+                    known = not sync or not self.schedule.waiting_epoch
+                    if known:
+                        chunk = self.core.initial_chunk(self.schedule)
+                if not known:
+                    blocked_since, last_clock_repeat = self._blocked(blocked_since, last_clock_repeat)
+                    continue
+                need_initial = False
+            elif chunk is None or chunk.pos >= len(chunk):
+                end_ns = round(self.end_time * NS) if self.end_time > 0.0 else None
+                with self._cv:
+                    b = self.core.next_boundary(self.schedule, sync, end_ns)
+                    if b is not None:
+                        chunk = self.core.advance(self.schedule, b)
+                        self._pending_events.extend(e for e in chunk.events
+                                                    if e['kind'] != EventKind.FORCE_CHANGE)
+                if b is None:
+                    if end_ns is not None and self.core.t_ns >= end_ns:
+                        if not end_reported:
+                            end_reported = True
+                            self._finish(end_ns)
+                        self._wait(0.1)
+                        continue
+                    blocked_since, last_clock_repeat = self._blocked(blocked_since, last_clock_repeat)
+                    continue
+                if len(chunk) == 0:
+                    continue
+            blocked_since = None
+            i = chunk.pos
+            t_ns = int(chunk.ticks_ns[i])
+            # --- back-pressure from the recorder -----------------------------------
+            if not self._backpressure_ok(t_ns):
+                self._reanchor = True
+                self._wait(0.01)
+                continue
+            # --- real-time pacing (absolute deadlines) -----------------------------
+            rtf = self.rtf
+            if rtf > 0.0:
+                if self._reanchor:
+                    wall_anchor, sim_anchor = time.perf_counter(), t_ns * 1e-9
+                    self._reanchor = False
+                deadline = wall_anchor + (t_ns * 1e-9 - sim_anchor) / rtf
+                delay = deadline - time.perf_counter()
+                if delay > 0.005:
+                    self._wait(delay - 0.003)   # long waits stay responsive to pause/reset
+                    continue
+                if delay > 0.0:
+                    time.sleep(delay)
+                elif delay < -MAX_LATENESS:
+                    self._reanchor = True
+                    self.overruns += 1
+            self._publish_tick(chunk, i)
+            chunk.pos += 1
+            if stepping:
+                with self._cv:
+                    self._step_done += 1
+                    self._cv.notify_all()
+
+    def _blocked(self, since: float | None, last_repeat: float) -> tuple[float, float]:
+        """Waiting for coil/force (handshake); repeat /clock once a second so a driver can follow."""
+        now = time.monotonic()
+        if since is None:
+            since = now
+            self.handshake_waits += 1
+        elif now - since > 1.0 and now - last_repeat > 1.0:
+            last_repeat = now
+            self._publish_clock(max(self._published_ns, 0))
+            if now - since > 3.0:
+                self.get_logger().warning(
+                    f'waiting for coil/force beyond t = {self.core.t_ns * 1e-9:.6f} s (coil_sync is true: is '
+                    'coil_driver running? set coil_sync false for a plain force publisher)',
+                    throttle_duration_sec=10.0)
+        self._reanchor = True
+        self._wait(0.05)
+        return since, last_repeat
+
+    def _backpressure_ok(self, t_ns: int) -> bool:
+        if self.lead <= 0 or not self._progress_pub:
+            return True
+        period_ns = NS / self.core.grid.rate
+        if self._progress_ns >= t_ns - self.lead * period_ns:
+            return True
+        # a recorder that stopped reporting (e.g. not recording /clock) must not stall us
+        if self._progress_ns >= 0 and time.monotonic() - self._progress_seen > 2.0:
+            return True
+        return False
+
+    def _finish(self, end_ns: int) -> None:
+        self.get_logger().info(f'end_time {end_ns * 1e-9:g} s reached')
+        deadline = time.monotonic() + 10.0
+        while not self._stop and self._progress_pub and self._progress_ns < self._published_ns \
+                and time.monotonic() < deadline:
+            self._wait(0.01)
+        self.exit_code = 0
+        self.context.try_shutdown()
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_clock(self, t_ns: int) -> None:
+        sec, nsec = divmod(t_ns, NS)
+        self.pub_clock.publish(self.t_clock.pack(sec, nsec))
+
+    def _publish_tick(self, chunk: Chunk, i: int) -> None:
+        t_ns = int(chunk.ticks_ns[i])
+        sec, nsec = divmod(t_ns, NS)
+        events = self._pending_events
+        if events and events[0]['t'] <= t_ns * 1e-9:
+            arr = DiagnosticArray()
+            ns_to_time(t_ns, arr.header.stamp)
+            while events and events[0]['t'] <= t_ns * 1e-9:
+                e = events.popleft()
+                name = event_name(e['kind'])
+                st = DiagnosticStatus(level=DiagnosticStatus.OK, name=name, hardware_id='capsule',
+                                      message=f'{name} at t = {float(e["t"])!r} s')
+                st.values = [KeyValue(key=k, value=repr(float(e[k]))) for k in ('t', 'x_c', 'x_r', 'v_r')]
+                arr.status.append(st)
+            self.pub_events.publish(arr)
+        if chunk.rows is None:
+            chunk.rows = chunk.values.tolist()
+            chunk.pose_rows = chunk.pose.tolist()
+        row = chunk.rows[i]
+        x, z, qy, qw = chunk.pose_rows[i]
+        self.pub_pose.publish(self.t_pose.pack(sec, nsec, x, z, qy, qw))
+        self.pub_pitch.publish(self.t_pitch.pack(row[_I_GAMMA]))
+        # eq. (25) F_x, F_y; eq. (26): M is about -y, so torque.y = -M
+        self.pub_wrench.publish(self.t_wrench.pack(sec, nsec, row[_I_FX], row[_I_FY], -row[_I_M]))
+        self.pub_state.publish(self.t_state.pack(sec, nsec, *row))
+        self.pub_clock.publish(self.t_clock.pack(sec, nsec))
+        self._published_ns = t_ns
+        self.ticks_published += 1
+        if self._first_tick_wall is None:
+            self._first_tick_wall = time.perf_counter()
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+        if self._first_tick_wall is not None:
+            wall = time.perf_counter() - self._first_tick_wall
+            t = max(self._published_ns, 0) * 1e-9
+            print(f'[capsule_simulator] published {self.ticks_published} ticks, t = {t:.6f} s in {wall:.3f} s wall '
+                  f'(mean real-time factor {t / wall if wall > 0 else 0.0:.3f}), x_c = {self.core.state.x_c:.6g} m, '
+                  f'late coil/force messages: {self.schedule.late_count}, handshake waits: {self.handshake_waits}, '
+                  f'real-time overruns: {self.overruns}', file=sys.stderr, flush=True)
+
+
+_I_GAMMA = STATE_NAMES.index('gamma')
+_I_FX = STATE_NAMES.index('F_x')
+_I_FY = STATE_NAMES.index('F_y')
+_I_M = STATE_NAMES.index('M')
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Simulator, args, executor_factory=lambda: MultiThreadedExecutor(num_threads=2))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
