@@ -27,6 +27,8 @@ setup(
             'simulator = capsule_ros.nodes.simulator:main',
             'coil_driver = capsule_ros.nodes.coil_driver:main',
             'recorder = capsule_ros.nodes.recorder:main',
+            'replay = capsule_ros.nodes.replay:main',
+            'fold_climber = capsule_ros.nodes.fold_climber:main',
         ],
     },
 )

@@ -1,0 +1,119 @@
+"""Example closed-loop controller ``fold_climber``: cruise, notice a stall at a fold, climb it.
+
+Uses only the public topics: it reads ``capsule/pose`` (progress) and
+``capsule/resisting_force`` (``force.x`` = F_x, contact with a fold) and writes
+``coil/amplitude``, ``coil/duty_cycle`` and ``coil/frequency``.  The rule is
+:class:`capsule_ros.control.FoldClimber`; the parameters are its settings.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+from ._common import declare, prepare_environment, run_node
+
+prepare_environment()
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
+
+from ..control import ClimberSettings, FoldClimber  # noqa: E402
+
+_DOCS = {
+    'frequency': ('excitation frequency [Hz]', 0.1, 1000.0),
+    'cruise_amplitude': ('P_d on flat tissue [N]', 0.0, 1.0),
+    'cruise_duty': ('duty cycle on flat tissue', 0.0, 1.0),
+    'max_amplitude': ('the amplitude is never raised above this [N]', 0.0, 1.0),
+    'amplitude_step': ('amplitude raise per stalled window [N]', 0.0, 1.0),
+    'max_duty': ('the duty cycle is never raised above this', 0.0, 1.0),
+    'duty_step': ('duty raise per stalled window once at max_amplitude', 0.0, 1.0),
+    'stall_window': ('window of simulation time for stall detection [s]', 0.0, 100.0),
+    'stall_distance': ('less progress than this over a window is a stall [m]', 0.0, 1.0),
+    'contact_force': ('|F_x| above this is contact with a fold [N]', 0.0, 1.0),
+}
+
+
+class FoldClimberNode(Node):
+    def __init__(self) -> None:
+        super().__init__('fold_climber')
+        defaults = ClimberSettings()
+        values = {}
+        for f in fields(ClimberSettings):
+            doc, lo, hi = _DOCS[f.name]
+            values[f.name] = float(declare(self, f.name, float(getattr(defaults, f.name)), doc,
+                                           lo=lo, hi=hi))
+        self.logic = FoldClimber(ClimberSettings(**values))   # ValueError -> refused at start
+        self._x = math.nan
+        self._published = None
+        self._subscribers = 0
+        self.pub_amp = self.create_publisher(Float64, 'coil/amplitude', 10)
+        self.pub_duty = self.create_publisher(Float64, 'coil/duty_cycle', 10)
+        self.pub_freq = self.create_publisher(Float64, 'coil/frequency', 10)
+        self.pub_mode = self.create_publisher(String, 'fold_climber/mode', 10)
+        self.create_subscription(PoseStamped, 'capsule/pose', self._on_pose, 10)
+        self.create_subscription(WrenchStamped, 'capsule/resisting_force', self._on_force, 10)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.create_timer(0.1, self._republish)
+        self.get_logger().info(f'fold_climber: {self.logic.s}')
+
+    def _on_set(self, params) -> SetParametersResult:
+        values = {f.name: getattr(self.logic.s, f.name) for f in fields(ClimberSettings)}
+        for p in params:
+            if p.name in values:
+                v = p.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    return SetParametersResult(successful=False, reason=f'{p.name} must be a finite number, got {v!r}')
+                values[p.name] = float(v)
+        try:
+            settings = ClimberSettings(**values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.logic.s = settings
+        return SetParametersResult(successful=True)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        x = msg.pose.position.x
+        if math.isfinite(x):
+            self._x = x
+        else:
+            self.get_logger().warning(f'capsule/pose: refused non-finite position {x!r}')
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        f_x = msg.wrench.force.x
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if not (math.isfinite(f_x) and math.isfinite(self._x)):
+            if not math.isfinite(f_x):
+                self.get_logger().warning(f'capsule/resisting_force: refused force.x = {f_x!r}')
+            return
+        self.logic.update(t, self._x, f_x)
+        self._send()
+
+    def _send(self, force: bool = False) -> None:
+        cmd = self.logic.command
+        key = (cmd.amplitude, cmd.duty_cycle, cmd.frequency)
+        if key == self._published and not force:
+            return
+        self.pub_freq.publish(Float64(data=cmd.frequency))
+        self.pub_duty.publish(Float64(data=cmd.duty_cycle))
+        self.pub_amp.publish(Float64(data=cmd.amplitude))
+        self.pub_mode.publish(String(data=cmd.mode))
+        if key != self._published:
+            self.get_logger().info(f'{cmd.mode}: amplitude {cmd.amplitude:.4f} N, duty {cmd.duty_cycle:.2f}, '
+                                   f'{cmd.frequency:g} Hz')
+        self._published = key
+
+    def _republish(self) -> None:
+        # a coil driver that joined late gets the current command
+        n = self.pub_amp.get_subscription_count()
+        if n > self._subscribers:
+            self._send(force=True)
+        self._subscribers = n
+
+
+def main(args=None) -> int:
+    return run_node(FoldClimberNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
