@@ -1,0 +1,112 @@
+"""``capsule-ros analyze RUN.mcap``: summary, plots and CSV of a recording (no ROS needed)."""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+__all__ = ['register', 'cmd_analyze', 'resolve_bag']
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f'must be >= 2, got {text!r}')
+    return value
+
+
+def _tolerance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in (0, 1), got {text!r}')
+    return value
+
+
+def register(subparsers) -> None:
+    """Add the ``analyze`` subcommand to the ``capsule-ros`` parser."""
+    p = subparsers.add_parser(
+        'analyze', help='summary, plots and CSV of a recording (MCAP) of the nodes',
+        description='Reads an MCAP file written by capsule_recorder (no ROS needed) and prints '
+                    'duration, distance, speed, first contact, fold crossings, the steady-state '
+                    'period class P-l-m-n and impacts per period. A file cut short by a crash '
+                    'is analysed as far as it is readable.')
+    p.add_argument('bag', metavar='RUN.mcap', help='the recording (or a directory holding one .mcap)')
+    p.add_argument('--out', metavar='DIR', help='write the plots (PNG) and CSV files here')
+    p.add_argument('--config', metavar='FILE',
+                   help='parameters file for the folds, L and R when the recording lacks the '
+                        "simulator's parameters (default: config/default.yaml)")
+    p.add_argument('--csv-topics', metavar='T1,T2', default='',
+                   help='comma-separated topics to export as CSV into DIR (message fields '
+                        'flattened, e.g. capsule/state,coil/force)')
+    p.add_argument('--steady-periods', type=_positive_int, default=20, metavar='N',
+                   help='excitation periods at the end taken as the steady state (default 20, '
+                        'as Sec. 3.3 keeps the last 20 of 300)')
+    p.add_argument('--tolerance', type=_tolerance, default=1e-3, metavar='RTOL',
+                   help='Poincare points repeat when within RTOL of the x_r and v_r ranges '
+                        '(default 1e-3)')
+    p.add_argument('--no-plots', action='store_true', help='with --out: CSV only')
+    p.set_defaults(func=cmd_analyze)
+
+
+def resolve_bag(path: str | Path) -> Path:
+    """The file to read: ``path`` itself, or the single ``.mcap`` in a directory."""
+    p = Path(path)
+    if p.is_dir():
+        found = sorted(p.glob('*.mcap'))
+        if len(found) != 1:
+            raise ValueError(f'{p} is a directory with {len(found)} .mcap files; name one')
+        return found[0]
+    if not p.exists():
+        raise FileNotFoundError(f'{p} does not exist')
+    return p
+
+
+def cmd_analyze(args) -> int:
+    from .bag_analysis import analyze_series, format_summary, load_recording, params_for, \
+        write_topic_csv, BagAnalysisError
+
+    topics = ['/' + t.strip().lstrip('/') for t in args.csv_topics.split(',') if t.strip()]
+    if topics and not args.out:
+        raise ValueError('--csv-topics needs --out DIR')
+    try:
+        bag = resolve_bag(args.bag)
+        rec = load_recording(bag, extra_topics=topics)
+    except PermissionError as exc:
+        raise ValueError(f'cannot read {args.bag}: {exc}') from None
+    missing = [t for t in topics if not rec.messages.get(t)]
+    if missing:
+        raise BagAnalysisError(f'{bag}: no messages on {", ".join(missing)} for the CSV export '
+                               f'(topics with messages: {", ".join(sorted(rec.counts))})')
+    params, source = params_for(rec, args.config)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        summary = analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                                 coil_t=rec.coil_t if rec.coil_t.size else None, coil_f=rec.coil_f,
+                                 impacts=rec.impacts, steady_periods=args.steady_periods,
+                                 rtol=args.tolerance)
+    print(format_summary(summary, rec, source))
+    if args.out:
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            if not args.no_plots:
+                from .bag_plots import write_plots
+                for path in write_plots(out, rec.t, rec.state, summary, title=bag.name):
+                    print(f'wrote {path}')
+            for topic in topics:
+                name = topic.strip('/').replace('/', '_') + '.csv'
+                path, n = write_topic_csv(out / name, rec.messages[topic])
+                print(f'wrote {path} ({n} rows)')
+        except OSError as exc:
+            raise ValueError(f'cannot write into {out}: {exc}') from None
+    if rec.truncated:
+        print('note: the file was truncated (crash?): the figures above cover the readable part',
+              file=sys.stderr)
+    return 0

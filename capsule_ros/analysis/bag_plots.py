@@ -1,0 +1,101 @@
+"""Figures of one recording (``capsule-ros analyze``): matplotlib with the Agg backend."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .bag_analysis import Summary
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def _shade_folds(ax, folds: Sequence, horizontal: bool = True) -> None:
+    for f in folds:
+        if horizontal:
+            ax.axvspan((f.x_b - f.w) * 1e3, (f.x_b + f.w) * 1e3, color='0.9', zorder=0)
+
+
+def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
+                s: Summary, title: str = '') -> list[Path]:
+    """Four PNGs in ``out``: time series, phase portrait, resisting force, Poincare section."""
+    plt = _pyplot()
+    out = Path(out)
+    paths = []
+    x_c = np.asarray(state['x_c']) * 1e3
+    x_m = np.asarray(state['x_m']) * 1e3
+    x_r = np.asarray(state['x_r']) * 1e3
+    v_r = np.asarray(state['v_r'])
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    ax.plot(t, x_c, color='tab:red', label='$x_c$ (shell)')
+    ax.plot(t, x_m, color='tab:blue', lw=0.7, label='$x_m$ (inner mass)')
+    for tc in s.crossings:
+        if tc is not None:
+            ax.axvline(tc, color='tab:green', ls='--', lw=0.8)
+    ax.set_xlabel('simulation time [s]')
+    ax.set_ylabel('displacement [mm]')
+    ax.set_title(title or 'capsule and inner mass (dashed: fold crossed)')
+    ax.legend()
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out / 'time_series.png'))
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    ax.plot(x_r, v_r, color='0.6', lw=0.4, label='whole run')
+    if s.steady_starts.size >= 2:
+        win = (t >= s.steady_starts[0]) & (t <= s.steady_starts[-1])
+        ax.plot(x_r[win], v_r[win], color='k', lw=0.7, label='steady state')
+    ax.set_xlabel('relative displacement $x_r$ [mm]')
+    ax.set_ylabel('relative velocity $v_r$ [m/s]')
+    ax.set_title('phase portrait' + (f' ({s.period.label})' if s.period else ''))
+    ax.legend()
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out / 'phase_portrait.png'))
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    if 'F_resist' in state:
+        ax.plot(x_c, -np.asarray(state['F_resist']) * 1e3, color='0.5', lw=0.6,
+                label='$-(F_x + F_f)$ contact + friction')
+    ax.plot(x_c, -np.asarray(state['F_x']) * 1e3, color='tab:red', lw=0.9, label='$-F_x$ contact')
+    _shade_folds(ax, s.folds)
+    ax.set_xlabel('capsule position $x_c$ [mm] (shaded: fold extent)')
+    ax.set_ylabel('resisting force [mN]')
+    ax.set_title('resisting force against position')
+    ax.legend()
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out / 'resisting_force.png'))
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    exc = s.excitation
+    if exc is not None and exc.all_rising.size:
+        from .bag_analysis import poincare_section
+        allp = poincare_section(t, state['x_r'], state['v_r'], exc.all_rising)
+        ax.plot(allp[:, 0] * 1e3, allp[:, 1], '.', color='0.6', ms=3, label='every period start')
+    if s.section.size:
+        ax.plot(s.section[:, 0] * 1e3, s.section[:, 1], 'o', color='tab:red', ms=5, mfc='none',
+                label='steady state')
+    ax.set_xlabel('$x_r$ at period start [mm]')
+    ax.set_ylabel('$v_r$ at period start [m/s]')
+    ax.set_title('Poincare section (t = k T)')
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, 'no excitation period starts in the recording', ha='center',
+                transform=ax.transAxes)
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out / 'poincare_section.png'))
+    return paths

@@ -1,0 +1,387 @@
+"""``capsule-ros analyze``: crossing detection, period class and refusals on generated recordings.
+
+The recordings are written with the recorder's own writer (capsule_ros.bag.BagWriter)
+from messages serialized by rclpy, with a motion whose answers are known in
+closed form: constant speed (crossing time), a contact force switched on at a
+known position (first touch), a relative motion of period 2T with one front
+impact every period and a rear impact every second period (P-2-2-1).
+"""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from capsule_ros.analysis import bag_analysis as ba
+from capsule_ros.model.params import Fold
+
+REPO = Path(__file__).resolve().parent.parent
+STATE_NAMES = ('x_c', 'v_c', 'x_m', 'v_m', 'x_r', 'v_r', 'F_e', 'F_i', 'F_x', 'F_y', 'M', 'F_f',
+               'F_resist', 'delta_max', 'gamma', 'stuck', 'late_forces')
+L, R = 15e-3, 5.5e-3
+T = 0.05          # excitation period [s]
+DUTY = 0.4
+V = 0.02          # capsule speed [m/s]
+X0 = 0.0
+RATE = 1000.0     # capsule/state samples per second
+FOLDS = (Fold(0.015, 1.5e-3, 1.5e-3), Fold(0.040, 1.0e-3, 2.0e-3))  # only the first is crossed
+X_TOUCH = 0.008   # F_x != 0 from here on
+DURATION = 2.0
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+def _stamp(msg, t: float) -> None:
+    sec, nsec = divmod(_ns(t), 1_000_000_000)
+    msg.header.stamp.sec = sec
+    msg.header.stamp.nanosec = nsec
+
+
+def relative_motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x_r, v_r of period 2T (different halves), smooth."""
+    w = 2 * math.pi / T
+    x = 1e-3 * np.sin(w * t) + 0.4e-3 * np.sin(0.5 * w * t)
+    v = 1e-3 * w * np.cos(w * t) + 0.4e-3 * 0.5 * w * np.cos(0.5 * w * t)
+    return x, v
+
+
+def write_recording(path: Path, *, duration: float = DURATION, params: bool = True,
+                    impacts: bool = True, coil: bool = True, state: bool = True,
+                    flush_every: int = 0) -> Path:
+    """A recording as the nodes would make it (topics, types, sim-time stamps)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import WrenchStamped
+    from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from capsule_ros.bag import BagWriter, TopicInfo
+
+    w = BagWriter(path, chunk_size=4096)
+    ch_state = w.add_topic(TopicInfo('/capsule/state', 'sensor_msgs/msg/JointState'))
+    ch_coil = w.add_topic(TopicInfo('/coil/force', 'geometry_msgs/msg/WrenchStamped'))
+    ch_imp = w.add_topic(TopicInfo('/capsule/impacts', 'diagnostic_msgs/msg/DiagnosticArray'))
+    ch_par = w.add_topic(TopicInfo('/parameter_events', 'rcl_interfaces/msg/ParameterEvent'))
+    log0 = 1_700_000_000_000_000_000
+    written = 0
+
+    def put(ch: int, t: float, msg) -> None:
+        nonlocal written
+        w.write(ch, log0 + _ns(t), serialize_message(msg))
+        written += 1
+        if flush_every and written % flush_every == 0:
+            w.flush()
+
+    if params:
+        ev = ParameterEvent()
+        ev.node = '/capsule_simulator'
+        for name, values in (('folds.position', [f.x_b for f in FOLDS]),
+                             ('folds.height', [f.h for f in FOLDS]),
+                             ('folds.half_width', [f.w for f in FOLDS]),
+                             ('capsule.length', L), ('capsule.radius', R)):
+            v = ParameterValue()
+            if isinstance(values, list):
+                v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, values
+            else:
+                v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, values
+            ev.new_parameters.append(Parameter(name=name, value=v))
+        other = ParameterEvent()
+        other.node = '/coil_driver'
+        v = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[9.0])
+        other.new_parameters.append(Parameter(name='folds.position', value=v))
+        put(ch_par, 0.0, ev)
+        put(ch_par, 0.0, other)
+
+    n = int(round(duration * RATE)) + 1
+    ts = np.arange(n) / RATE
+    x_r, v_r = relative_motion(ts)
+    edges = []
+    k = 0
+    while k * T <= duration:
+        edges.append((k * T, 0.01))
+        edges.append((k * T + DUTY * T, 0.0))
+        edges.append((k * T + 0.7 * T, 0.0))  # a "hold" message: same value again
+        k += 1
+    edge_i = 0
+    js = JointState()
+    js.name = list(STATE_NAMES)
+    for i, t in enumerate(ts):
+        while coil and edge_i < len(edges) and edges[edge_i][0] <= t + 1e-12:
+            te, f = edges[edge_i]
+            m = WrenchStamped()
+            _stamp(m, te)
+            m.header.frame_id = 'capsule'
+            m.wrench.force.x = f
+            put(ch_coil, te, m)
+            edge_i += 1
+        period_k = int(math.floor(t / T + 1e-9))
+        if impacts and i > 0 and abs(t - (period_k * T + 0.2 * T)) < 0.5 / RATE:
+            arr = DiagnosticArray()
+            _stamp(arr, t)
+            names = ['front_impact_start', 'front_impact_end']
+            if period_k % 2 == 0:
+                names.append('rear_impact_start')
+            for name in names:
+                st = DiagnosticStatus(name=name)
+                st.values = [KeyValue(key='t', value=repr(t)), KeyValue(key='x_c', value='0'),
+                             KeyValue(key='x_r', value='0'), KeyValue(key='v_r', value='0')]
+                arr.status.append(st)
+            put(ch_imp, t, arr)
+        if state:
+            x_c = X0 + V * t
+            f_x = -0.005 if x_c >= X_TOUCH else 0.0
+            vals = dict.fromkeys(STATE_NAMES, 0.0)
+            vals.update(x_c=x_c, v_c=V, x_r=x_r[i], v_r=v_r[i], x_m=x_c + x_r[i], v_m=V + v_r[i],
+                        F_x=f_x, F_resist=f_x - 0.001, F_e=0.01 if (t % T) < DUTY * T else 0.0)
+            js.position = [float(vals[nm]) for nm in STATE_NAMES]
+            _stamp(js, t)
+            put(ch_state, t, js)
+    w.close()
+    return path
+
+
+@pytest.fixture(scope='module')
+def run_bag(tmp_path_factory) -> Path:
+    return write_recording(tmp_path_factory.mktemp('bags') / 'run.mcap')
+
+
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')])
+    env['MPLBACKEND'] = 'Agg'
+    return subprocess.run([sys.executable, '-m', 'capsule_ros.cli', 'analyze', *args],
+                          capture_output=True, text=True, env=env, cwd=str(cwd or REPO), timeout=300)
+
+
+# ------------------------------------------------------------------ pure functions
+def test_fold_crossing_is_the_first_sample_with_the_tail_past_the_fold():
+    t = np.arange(0, 4.0, 1e-3)
+    x = V * t
+    got = ba.fold_crossings(t, x, L, R, FOLDS)
+    for fold, tc in zip(FOLDS, got):
+        exact = (fold.x_b + fold.w + L + R) / V
+        assert tc is not None and exact < tc <= exact + 1e-3 + 1e-12
+        # the tail is past the fold from then on and was not just before
+        i = int(np.searchsorted(t, tc))
+        assert x[i] - L - R > fold.x_b + fold.w >= x[i - 1] - L - R
+    assert ba.fold_crossings(t, x, L, R, [Fold(1.0, 1e-3, 1e-3)]) == [None]
+
+
+def test_going_back_before_crossing_is_not_a_crossing_and_first_touch():
+    t = np.linspace(0, 1, 101)
+    x = np.where(t < 0.5, t * 0.01, (1 - t) * 0.01)   # up to 5 mm and back
+    fold = Fold(-0.018, 1e-3, 1e-3)   # tail -20.5 mm at x_c = 0, needs x_c > 3.5 mm
+    (tc,) = ba.fold_crossings(t, x, L, R, [fold])
+    assert tc is not None and 0.35 < tc <= 0.36 + 1e-12
+    f_x = np.zeros_like(t)
+    assert ba.first_touch(t, f_x) is None
+    f_x[37:] = -1e-4
+    assert ba.first_touch(t, f_x) == pytest.approx(t[37])
+
+
+def test_excitation_from_edges_ignores_holds_and_takes_the_last_regime():
+    t, f = [], []
+    for k in range(10):      # 20 Hz, D = 0.25
+        t += [k * 0.05, k * 0.05 + 0.0125, k * 0.05 + 0.03]
+        f += [0.02, 0.0, 0.0]
+    base = 0.5
+    for k in range(6):       # then 10 Hz, D = 0.5, P_d 30 mN
+        t += [base + k * 0.1, base + k * 0.1 + 0.05]
+        f += [0.03, 0.0]
+    exc = ba.excitation_from_edges(np.array(t), np.array(f))
+    assert exc.period == pytest.approx(0.1)
+    assert exc.duty_cycle == pytest.approx(0.5)
+    assert exc.amplitude == pytest.approx(0.03)
+    assert exc.rising.size == 6 and exc.rising[0] == pytest.approx(0.5)
+    assert exc.all_rising.size == 16
+    flat = ba.excitation_from_edges(np.array([0.0, 1.0]), np.array([0.0, 0.0]))
+    assert flat.period is None
+
+
+def _section_for(period: int, K: int, jitter: float = 0.0):
+    rng = np.random.default_rng(1)
+    base = rng.normal(size=(period, 2))
+    pts = np.array([base[i % period] for i in range(K + 1)])
+    pts += jitter * rng.normal(size=pts.shape)
+    return pts
+
+
+@pytest.mark.parametrize('l', [1, 2, 3, 4])
+def test_period_class_finds_the_smallest_period(l):
+    K = 20
+    pts = _section_for(l, K)
+    front = np.array([1 + (i % l == 0) for i in range(K)])  # l + 1 front impacts per l periods
+    rear = np.zeros(K, dtype=int)
+    pc = ba.period_class(pts, front, rear, scale=(1.0, 1.0))
+    assert (pc.l, pc.m, pc.n) == (l, l + 1, 0)
+    assert pc.label == f'P-{l}-{l + 1}-0'
+
+
+def test_period_class_irregular_and_count_mismatch():
+    K = 20
+    rng = np.random.default_rng(2)
+    pc = ba.period_class(rng.normal(size=(K + 1, 2)), np.ones(K, int), np.zeros(K, int), (1.0, 1.0))
+    assert not pc.periodic and pc.label == 'irregular'
+    # points repeat every period but the impact counts only every second period: P-2
+    pts = _section_for(1, K)
+    front = np.array([i % 2 for i in range(K)])
+    pc = ba.period_class(pts, front, np.zeros(K, int), (1.0, 1.0))
+    assert pc.label == 'P-2-1-0'
+    # small noise below the tolerance is still periodic, above it is not
+    assert ba.period_class(_section_for(1, K, 1e-5), np.ones(K, int), np.zeros(K, int),
+                           (1.0, 1.0), rtol=1e-3).label == 'P-1-1-0'
+    assert not ba.period_class(_section_for(1, K, 1e-2), np.ones(K, int), np.zeros(K, int),
+                               (1.0, 1.0), rtol=1e-3).periodic
+
+
+def test_flatten_message_names_joint_state_elements():
+    from sensor_msgs.msg import JointState
+    from rclpy.serialization import serialize_message
+    from mcap_ros2.decoder import DecoderFactory
+    from capsule_ros.bag.schema import message_definition
+    from mcap.records import Schema
+
+    js = JointState(name=['x_c', 'v_c'], position=[1.5, -2.0])
+    js.header.frame_id = 'intestine'
+    enc, text = message_definition('sensor_msgs/msg/JointState')
+    schema = Schema(id=1, name='sensor_msgs/msg/JointState', encoding=enc, data=text.encode())
+    decode = DecoderFactory().decoder_for('cdr', schema)
+    flat = ba.flatten_message(decode(serialize_message(js)))
+    assert flat['position.x_c'] == 1.5 and flat['position.v_c'] == -2.0
+    assert flat['name'] == 'x_c;v_c'
+    assert flat['header.frame_id'] == 'intestine'
+    assert flat['header.stamp.sec'] == 0
+
+
+# ------------------------------------------------------------------ on a generated recording
+def test_load_and_analyze_generated_recording(run_bag):
+    rec = ba.load_recording(run_bag)
+    assert rec.truncated is None
+    assert rec.t.size == int(DURATION * RATE) + 1
+    assert rec.t[0] == 0.0 and rec.t[-1] == pytest.approx(DURATION)
+    params, source = ba.params_for(rec, None)
+    assert 'recording' in source
+    assert params.folds == tuple(sorted(FOLDS, key=lambda f: f.x_b))  # not default.yaml's fold
+    s = ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                          coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
+    assert s.duration == pytest.approx(DURATION)
+    assert s.distance == pytest.approx(V * DURATION)
+    assert s.mean_speed == pytest.approx(V)
+    assert s.first_touch == pytest.approx(X_TOUCH / V, abs=1.1e-3)
+    for fold, tc in zip(FOLDS, s.crossings):
+        exact = (fold.x_b + fold.w + L + R) / V
+        if exact > DURATION:
+            assert tc is None
+        else:
+            assert exact < tc <= exact + 1.0e-3 + 1e-9
+    assert s.crossings[0] is not None   # the data are made so that the first fold is crossed
+    assert s.excitation.period == pytest.approx(T)
+    assert s.excitation.duty_cycle == pytest.approx(DUTY)
+    assert s.excitation.amplitude == pytest.approx(0.01)
+    assert s.period is not None and s.period.label == 'P-2-2-1'
+    assert s.front_per_period == pytest.approx(1.0)
+    assert s.rear_per_period == pytest.approx(0.5)
+    # the section is the motion at t = kT (independent evaluation of the formula)
+    xr, vr = relative_motion(s.steady_starts)
+    np.testing.assert_allclose(s.section[:, 0], xr, atol=1e-12)
+    np.testing.assert_allclose(s.section[:, 1], vr, atol=1e-9)
+
+
+def test_cli_prints_summary_and_writes_plots_and_csv(run_bag, tmp_path):
+    out = tmp_path / 'out'
+    r = cli(str(run_bag), '--out', str(out), '--csv-topics', 'capsule/state,/coil/force')
+    assert r.returncode == 0, r.stderr
+    assert 'P-2-2-1' in r.stdout
+    assert 'fold 0' in r.stdout and 'fold 1' in r.stdout
+    assert 'mean progression speed 20.0000 mm/s' in r.stdout
+    for name in ('time_series', 'phase_portrait', 'resisting_force', 'poincare_section'):
+        png = out / f'{name}.png'
+        assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    import csv
+    with (out / 'capsule_state.csv').open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == int(DURATION * RATE) + 1
+    assert float(rows[100]['position.x_c']) == pytest.approx(X0 + V * 0.1)
+    assert int(rows[100]['header.stamp.nanosec']) == 100_000_000
+    with (out / 'coil_force.csv').open() as fh:
+        coil = list(csv.DictReader(fh))
+    assert {float(r['wrench.force.x']) for r in coil} == {0.0, 0.01}
+
+
+def test_folds_from_config_when_the_recording_has_no_parameters(tmp_path):
+    bag = write_recording(tmp_path / 'noparams.mcap', params=False, duration=0.5)
+    r = cli(str(bag), '--config', str(REPO / 'config' / 'two_folds.yaml'))
+    assert r.returncode == 0, r.stderr
+    assert 'two_folds.yaml' in r.stdout
+    import yaml
+    doc = yaml.safe_load((REPO / 'config' / 'two_folds.yaml').read_text())
+    n_folds = len(doc['/**']['ros__parameters']['folds']['position'])
+    assert f'folds (from {REPO / "config" / "two_folds.yaml"}): {n_folds}' in r.stdout
+    r = cli(str(bag))
+    assert r.returncode == 0, r.stderr
+    assert 'folds (from config/default.yaml): 1' in r.stdout
+
+
+# ------------------------------------------------------------------ refusals
+def _refused(r: subprocess.CompletedProcess, *words: str) -> None:
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert 'Traceback' not in r.stderr
+    for w in words:
+        assert w in r.stderr, r.stderr
+
+
+def test_refuses_not_mcap_empty_missing(tmp_path):
+    text = tmp_path / 'notes.mcap'
+    text.write_text('this is not a recording\n')
+    _refused(cli(str(text)), 'not an MCAP file')
+    empty = tmp_path / 'empty.mcap'
+    empty.write_bytes(b'')
+    _refused(cli(str(empty)), 'empty')
+    _refused(cli(str(tmp_path / 'nope.mcap')), 'does not exist')
+    nostate = write_recording(tmp_path / 'nostate.mcap', state=False, duration=0.2)
+    _refused(cli(str(nostate)), '/capsule/state', '/coil/force')
+    _refused(cli(str(nostate), '--csv-topics', 'capsule/state'), '--out')
+
+
+def test_refuses_state_without_needed_quantities(tmp_path):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from capsule_ros.bag import BagWriter, TopicInfo
+    w = BagWriter(tmp_path / 'odd.mcap')
+    ch = w.add_topic(TopicInfo('/capsule/state', 'sensor_msgs/msg/JointState'))
+    w.write(ch, 1, serialize_message(JointState(name=['x_c'], position=[0.0])))
+    w.close()
+    _refused(cli(str(tmp_path / 'odd.mcap')), 'lacks', 'x_m')
+
+
+def test_missing_csv_topic_is_refused(run_bag, tmp_path):
+    _refused(cli(str(run_bag), '--out', str(tmp_path), '--csv-topics', 'capsule/nothing'),
+             '/capsule/nothing')
+
+
+def test_truncated_file_is_read_as_far_as_possible(tmp_path):
+    full = write_recording(tmp_path / 'full.mcap', flush_every=50)
+    data = full.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:int(len(data) * 0.6)])
+    rec = ba.load_recording(cut)
+    assert rec.truncated is not None
+    n_full = int(DURATION * RATE) + 1
+    assert 0.3 * n_full < rec.t.size < n_full
+    # what was read is exact: the first samples of the full file
+    ref = ba.load_recording(full)
+    np.testing.assert_array_equal(rec.state['x_c'], ref.state['x_c'][:rec.t.size])
+    r = cli(str(cut))
+    assert r.returncode == 0, r.stderr
+    assert 'truncated' in r.stdout
+    # cut inside the header: nothing readable
+    head = tmp_path / 'head.mcap'
+    head.write_bytes(data[:12])
+    _refused(cli(str(head)), 'capsule/state')
