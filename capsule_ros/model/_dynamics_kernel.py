@@ -1,0 +1,652 @@
+"""Compiled kernel of the vibro-impact dynamics (eqs. 28-31); private to dynamics.py.
+
+One call integrates from a start state to ``t_end`` with an adaptive
+Dormand-Prince 5(4) pair (the coefficients of scipy's RK45, with its quartic
+dense output), locating every switching instant on the dense output:
+
+* the force changes of eq. (28) are known times: the step is cut to land on them;
+* the switching functions of eqs. (29)-(30) are root-found (Illinois regula
+  falsi, bisection-safeguarded) inside the accepted step, and the integration
+  restarts from the switching point in the new mode.
+
+Internal state ``y = (x_r, v_r, x_c, v_c)`` (relative coordinates keep the
+impact gaps free of cancellation as the capsule travels).  A mode is
+``(zone, stuck, s)``: ``zone`` = +1 front (k1/g1) contact, -1 rear (k2/g2)
+contact, 0 free; ``stuck`` = shell held by static friction (then x_c, v_c are
+frozen and only the inner mass moves); ``s`` = sliding direction, the sign the
+kinetic friction ``-s mu G`` opposes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+# --- parameter vector layout (built by dynamics.Dynamics) -----------------------------
+P_MM, P_MC, P_K, P_C, P_K1, P_K2, P_G1, P_G2, P_MUG = 0, 1, 2, 3, 4, 5, 6, 7, 8
+P_RTOL, P_ATOL, P_X0, P_DX, P_FXF, P_GAF, P_HMAX = 9, 10, 11, 12, 13, 14, 15
+N_PAR = 16
+
+# io vector layout: in = start state, out = end state
+IO_T, IO_XM, IO_VM, IO_XC, IO_VC, IO_STUCK, IO_FE, IO_H = 0, 1, 2, 3, 4, 5, 6, 7
+IO_NACC, IO_NREJ = 8, 9  # out only: accepted / rejected steps
+N_IO = 10
+
+# event kinds (mirrored by dynamics.EventKind)
+K_FRONT_START, K_FRONT_END, K_REAR_START, K_REAR_END = 1, 2, 3, 4
+K_STICK, K_BREAKAWAY, K_REVERSAL, K_FORCE_CHANGE = 5, 6, 7, 8
+
+# status codes
+ST_OK, ST_BAD_SAMPLES, ST_BAD_FORCING, ST_STEP_UNDERFLOW, ST_ZENO, ST_NONFINITE = 0, 1, 2, 3, 4, 5
+
+# switching functions; each is written so that it "fires" when phi > 0
+# (or phi >= 0 for the inclusive ones), i.e. when the mode's condition breaks
+EV_FRONT_IN, EV_REAR_IN, EV_FRONT_OUT, EV_REAR_OUT, EV_STOP, EV_BREAK = 0, 1, 2, 3, 4, 5
+
+# Dormand-Prince 5(4) (scipy.integrate.RK45 tableau)
+_C2, _C3, _C4, _C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
+_A21 = 1 / 5
+_A31, _A32 = 3 / 40, 9 / 40
+_A41, _A42, _A43 = 44 / 45, -56 / 15, 32 / 9
+_A51, _A52, _A53, _A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+_A61, _A62, _A63, _A64, _A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
+_B1, _B3, _B4, _B5, _B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+_E1, _E3, _E4, _E5, _E6, _E7 = (-71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200,
+                                -22 / 525, 1 / 40)
+_DENSE_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408,
+     701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423]])
+
+# The hot path holds the state and the stages in tuples of floats (registers), not
+# in array views: numba reference-counts every view, and those atomic updates
+# dominated the cost of a step.
+
+@intrinsic
+def _load_f64(typingctx, addr, idx):
+    """Read float64 ``idx`` at raw address ``addr`` (no reference counting)."""
+    if not (isinstance(addr, types.Integer) and isinstance(idx, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = builder.inttoptr(args[0], ir.PointerType(ir.DoubleType()))
+        return builder.load(builder.gep(ptr, [args[1]]))
+    return types.float64(addr, idx), codegen
+
+
+@njit(cache=True, error_model='numpy')
+def make_map(par, fxa, gaa):
+    """Map descriptor (x0, dx, n - 1, fx flat, gamma flat, F_x address, gamma address).
+
+    The hot path reads the map arrays through raw addresses: numba would otherwise
+    reference-count each array passed to a helper, and those atomic updates cost more
+    than the arithmetic of a step.  The arrays are arguments of the running kernel,
+    so they outlive every read.
+    """
+    return (par[P_X0], par[P_DX], fxa.shape[0] - 1, par[P_FXF], par[P_GAF],
+            fxa.ctypes.data, gaa.ctypes.data)
+
+
+@njit(cache=True, error_model='numpy')
+def _cell(x, M):
+    u = (x - M[0]) / M[1]
+    nm1 = M[2]
+    if not (u >= 0.0 and u <= nm1):
+        return -1, 0.0
+    i = int(u)
+    if i > nm1 - 1:
+        i = nm1 - 1
+    return i, u - i
+
+
+@njit(cache=True, error_model='numpy')
+def map_fx(x, M):
+    """F_x(x_c): linear interpolation on the uniform grid, flat value outside."""
+    i, w = _cell(x, M)
+    if i < 0:
+        return M[3]
+    a = _load_f64(M[5], i)
+    return a + w * (_load_f64(M[5], i + 1) - a)
+
+
+@njit(cache=True, error_model='numpy')
+def map_cosg(x, M):
+    """cos(gamma(x_c)), gamma linearly interpolated, flat value outside."""
+    i, w = _cell(x, M)
+    if i < 0:
+        g = M[4]
+    else:
+        a = _load_f64(M[6], i)
+        g = a + w * (_load_f64(M[6], i + 1) - a)
+    if g == 0.0:
+        return 1.0
+    return math.cos(g)
+
+
+@njit(cache=True, error_model='numpy')
+def f_inter(xr, vr, zone, cg, P):
+    """Interaction force F_i, eq. (29), for the given contact zone."""
+    fi = P[P_K] * xr + P[P_C] * vr
+    if zone == 1:
+        fi += P[P_K1] * (xr - P[P_G1] * cg)
+    elif zone == -1:
+        fi += P[P_K2] * (xr + P[P_G2] * cg)
+    return fi
+
+
+@njit(cache=True, error_model='numpy')
+def classify_zone(xr, cg, P):
+    """Contact zone of eq. (29): +1 if x_r > g1 cos(gamma), -1 if x_r < -g2 cos(gamma)."""
+    if xr - P[P_G1] * cg > 0.0:
+        return 1
+    if xr + P[P_G2] * cg < 0.0:
+        return -1
+    return 0
+
+
+@njit(cache=True, error_model='numpy')
+def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
+    """d/dt (x_r, v_r, x_c, v_c) in the mode (zone, stuck, s)."""
+    xr = y[0]
+    vr = y[1]
+    if stuck:
+        fi = f_inter(xr, vr, zone, cg_st, P)
+        return (vr, (fe - fi) / P[P_MM], 0.0, 0.0)     # eq. (31), shell held
+    cg = 1.0
+    if zone != 0:
+        cg = map_cosg(y[2], M)
+    fi = f_inter(xr, vr, zone, cg, P)
+    fx = map_fx(y[2], M)
+    am = (fe - fi) / P[P_MM]                           # eq. (31)
+    ac = (fi + fx - s * P[P_MUG]) / P[P_MC]          # eq. (31), eq. (30) sliding
+    return (vr, am - ac, y[3], ac)
+
+
+@njit(cache=True, error_model='numpy')
+def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M):
+    """Switching function j at state y (fires when > 0, or >= 0 for the inclusive ones)."""
+    if j == EV_STOP:
+        return -s * y[3]
+    if stuck:
+        cg = cg_st
+    else:
+        cg = map_cosg(y[2], M)
+    if j == EV_FRONT_IN:
+        return y[0] - P[P_G1] * cg
+    if j == EV_FRONT_OUT:
+        return -(y[0] - P[P_G1] * cg)
+    if j == EV_REAR_IN:
+        return -(y[0] + P[P_G2] * cg)
+    if j == EV_REAR_OUT:
+        return y[0] + P[P_G2] * cg
+    # EV_BREAK: |F_i + F_x| reaches mu G (eq. 30)
+    f = f_inter(y[0], y[1], zone, cg, P) + fx_st
+    return abs(f) - P[P_MUG]
+
+
+@njit(cache=True, error_model='numpy')
+def _fires(j, v):
+    if j == EV_FRONT_OUT or j == EV_REAR_OUT or j == EV_BREAK:
+        return v >= 0.0
+    return v > 0.0
+
+
+@njit(cache=True, error_model='numpy')
+def _ax(y, h, a1, k1):
+    return (y[0] + h * (a1 * k1[0]), y[1] + h * (a1 * k1[1]),
+            y[2] + h * (a1 * k1[2]), y[3] + h * (a1 * k1[3]))
+
+
+@njit(cache=True, error_model='numpy')
+def _ax2(y, h, a1, k1, a2, k2):
+    return (y[0] + h * (a1 * k1[0] + a2 * k2[0]), y[1] + h * (a1 * k1[1] + a2 * k2[1]),
+            y[2] + h * (a1 * k1[2] + a2 * k2[2]), y[3] + h * (a1 * k1[3] + a2 * k2[3]))
+
+
+@njit(cache=True, error_model='numpy')
+def _ax3(y, h, a1, k1, a2, k2, a3, k3):
+    return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0]),
+            y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1]),
+            y[2] + h * (a1 * k1[2] + a2 * k2[2] + a3 * k3[2]),
+            y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3]))
+
+
+@njit(cache=True, error_model='numpy')
+def _ax4(y, h, a1, k1, a2, k2, a3, k3, a4, k4):
+    return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0] + a4 * k4[0]),
+            y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1] + a4 * k4[1]),
+            y[2] + h * (a1 * k1[2] + a2 * k2[2] + a3 * k3[2] + a4 * k4[2]),
+            y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3] + a4 * k4[3]))
+
+
+@njit(cache=True, error_model='numpy')
+def _ax5(y, h, a1, k1, a2, k2, a3, k3, a4, k4, a5, k5):
+    return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0] + a4 * k4[0] + a5 * k5[0]),
+            y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1] + a4 * k4[1] + a5 * k5[1]),
+            y[2] + h * (a1 * k1[2] + a2 * k2[2] + a3 * k3[2] + a4 * k4[2] + a5 * k5[2]),
+            y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3] + a4 * k4[3] + a5 * k5[3]))
+
+
+@njit(cache=True, error_model='numpy')
+def _err(h, y0, y1, k1, k3, k4, k5, k6, k7, rtol, atol):
+    """RMS norm of the embedded error estimate, scipy's scaling."""
+    acc = 0.0
+    for i in range(4):
+        e = h * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i]
+                 + _E7 * k7[i])
+        sc = atol + rtol * max(abs(y0[i]), abs(y1[i]))
+        r = e / sc
+        acc += r * r
+    return math.sqrt(0.25 * acc)
+
+
+@njit(cache=True, error_model='numpy')
+def _dp_step(y, k1, hh, fe, zone, stuck, s, cg_st, P, M, rtol, atol):
+    """One Dormand-Prince 5(4) step: (y_new, k2..k7, error norm); k1 = f(y) given."""
+    k2 = _rhs(_ax(y, hh, _A21, k1), fe, zone, stuck, s, cg_st, P, M)
+    k3 = _rhs(_ax2(y, hh, _A31, k1, _A32, k2), fe, zone, stuck, s, cg_st, P, M)
+    k4 = _rhs(_ax3(y, hh, _A41, k1, _A42, k2, _A43, k3), fe, zone, stuck, s, cg_st, P, M)
+    k5 = _rhs(_ax4(y, hh, _A51, k1, _A52, k2, _A53, k3, _A54, k4), fe, zone, stuck, s, cg_st,
+              P, M)
+    k6 = _rhs(_ax5(y, hh, _A61, k1, _A62, k2, _A63, k3, _A64, k4, _A65, k5), fe, zone, stuck,
+              s, cg_st, P, M)
+    ynew = _ax5(y, hh, _B1, k1, _B3, k3, _B4, k4, _B5, k5, _B6, k6)
+    k7 = _rhs(ynew, fe, zone, stuck, s, cg_st, P, M)
+    return ynew, k2, k3, k4, k5, k6, k7, _err(hh, y, ynew, k1, k3, k4, k5, k6, k7, rtol, atol)
+
+
+@njit(cache=True, error_model='numpy')
+def _qrow(i, k1, k2, k3, k4, k5, k6, k7):
+    """Coefficients of the quartic dense output for component i."""
+    a = k1[i]
+    b = k2[i]
+    c = k3[i]
+    d = k4[i]
+    e = k5[i]
+    f = k6[i]
+    g = k7[i]
+    P = _DENSE_P
+    return (a * P[0, 0] + b * P[1, 0] + c * P[2, 0] + d * P[3, 0] + e * P[4, 0] + f * P[5, 0]
+            + g * P[6, 0],
+            a * P[0, 1] + b * P[1, 1] + c * P[2, 1] + d * P[3, 1] + e * P[4, 1] + f * P[5, 1]
+            + g * P[6, 1],
+            a * P[0, 2] + b * P[1, 2] + c * P[2, 2] + d * P[3, 2] + e * P[4, 2] + f * P[5, 2]
+            + g * P[6, 2],
+            a * P[0, 3] + b * P[1, 3] + c * P[2, 3] + d * P[3, 3] + e * P[4, 3] + f * P[5, 3]
+            + g * P[6, 3])
+
+
+@njit(cache=True, error_model='numpy')
+def _dense1(y0i, h, q, th):
+    return y0i + h * th * (q[0] + th * (q[1] + th * (q[2] + th * q[3])))
+
+
+@njit(cache=True, error_model='numpy')
+def _dense(t0, h, y0, q0, q1, q2, q3, t):
+    th = (t - t0) / h
+    return (_dense1(y0[0], h, q0, th), _dense1(y0[1], h, q1, th),
+            _dense1(y0[2], h, q2, th), _dense1(y0[3], h, q3, th))
+
+
+@njit(cache=True, error_model='numpy')
+def _record(ev, n, t, kind, y):
+    if n >= ev.shape[0]:
+        new = np.empty((2 * ev.shape[0], 5))
+        new[:n] = ev[:n]
+        ev = new
+    iv = ev.view(np.int64)
+    ev[n, 0] = t
+    iv[n, 1] = kind
+    ev[n, 2] = y[2]
+    ev[n, 3] = y[0]
+    ev[n, 4] = y[1]
+    return ev, n + 1
+
+
+@njit(cache=True, error_model='numpy')
+def _friction_mode(y, zone, P, M):
+    """(stuck, s) for a shell with v_c = y[3]: eq. (30) decides at v_c == 0."""
+    if y[3] > 0.0:
+        return False, 1.0
+    if y[3] < 0.0:
+        return False, -1.0
+    cg = map_cosg(y[2], M)
+    f = f_inter(y[0], y[1], zone, cg, P) + map_fx(y[2], M)
+    if abs(f) < P[P_MUG]:
+        return True, 0.0
+    if f > 0.0:
+        return False, 1.0
+    if f < 0.0:
+        return False, -1.0
+    return False, 0.0
+
+
+@njit(cache=True, error_model='numpy')
+def _sample_row(samples, js, ts, y):
+    samples[js, 0] = ts
+    samples[js, 1] = y[0] + y[2]
+    samples[js, 2] = y[1] + y[3]
+    samples[js, 3] = y[2]
+    samples[js, 4] = y[3]
+
+
+_EPS4 = 4.0 * 2.220446049250313e-16
+
+
+@njit(cache=True, error_model='numpy')
+def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_cap):
+    """Integrate from the state in ``io`` to ``t_end``; write the end state into ``io``.
+
+    Returns ``(status, events, n_events)``; ``samples[i] = (t, x_m, v_m, x_c, v_c)``
+    at ``stimes[i]``.  ``events`` rows are (t, kind as int64 bits, x_c, x_r, v_r).
+    """
+    ev = np.empty((max(ev_cap, 4), 5))
+    nev = 0
+    P = (par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7], par[8], par[9],
+         par[10], par[11], par[12], par[13], par[14], par[15])
+    M = make_map(par, fxa, gaa)
+    t = io[IO_T]
+    rtol = par[P_RTOL]
+    atol = par[P_ATOL]
+    hmax = par[P_HMAX]
+    mug = par[P_MUG]
+    ns = stimes.shape[0]
+    nf = ftimes.shape[0]
+    for i in range(ns):
+        if not (stimes[i] >= t and stimes[i] <= t_end) or (i > 0 and stimes[i] < stimes[i - 1]):
+            return ST_BAD_SAMPLES, ev, nev
+    for i in range(nf):
+        if not math.isfinite(ftimes[i]) or not math.isfinite(fvals[i]) or \
+                (i > 0 and ftimes[i] < ftimes[i - 1]):
+            return ST_BAD_FORCING, ev, nev
+
+    y = (io[IO_XM] - io[IO_XC], io[IO_VM] - io[IO_VC], io[IO_XC], io[IO_VC])
+    for i in range(4):
+        if not math.isfinite(y[i]):
+            return ST_NONFINITE, ev, nev
+    if not math.isfinite(io[IO_FE]):
+        return ST_NONFINITE, ev, nev
+    fe = io[IO_FE]
+    # forcing changes at or before the start apply at once
+    jf = 0
+    fe_old = fe
+    while jf < nf and ftimes[jf] <= t:
+        fe = fvals[jf]
+        jf += 1
+    if fe != fe_old:
+        ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)
+
+    # mode from the state (eqs. 29, 30)
+    zone = classify_zone(y[0], map_cosg(y[2], M), P)
+    stuck, s = _friction_mode(y, zone, P, M)
+    was_stuck = io[IO_STUCK] != 0.0
+    if stuck and not was_stuck:
+        ev, nev = _record(ev, nev, t, K_STICK, y)
+    elif was_stuck and not stuck and y[3] == 0.0:
+        ev, nev = _record(ev, nev, t, K_BREAKAWAY, y)
+    cg_st = 1.0
+    fx_st = 0.0
+    if stuck:
+        cg_st = map_cosg(y[2], M)
+        fx_st = map_fx(y[2], M)
+
+    js = 0
+    while js < ns and stimes[js] <= t:   # samples exactly at the start
+        _sample_row(samples, js, stimes[js], y)
+        js += 1
+
+    k1 = _rhs(y, fe, zone, stuck, s, cg_st, P, M)
+    h = io[IO_H]
+    if not (h > 0.0) or not math.isfinite(h):
+        # initial step (Hairer, Norsett & Wanner I, II.4)
+        d0 = 0.0
+        d1 = 0.0
+        for i in range(4):
+            sc = atol + rtol * abs(y[i])
+            d0 += (y[i] / sc) ** 2
+            d1 += (k1[i] / sc) ** 2
+        d0 = math.sqrt(d0 / 4.0)
+        d1 = math.sqrt(d1 / 4.0)
+        h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+        k2 = _rhs(_ax(y, h0, 1.0, k1), fe, zone, stuck, s, cg_st, P, M)
+        d2 = 0.0
+        for i in range(4):
+            sc = atol + rtol * abs(y[i])
+            d2 += ((k2[i] - k1[i]) / sc) ** 2
+        d2 = math.sqrt(d2 / 4.0) / h0
+        if max(d1, d2) <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** 0.2
+        h = min(100.0 * h0, h1)
+    if h > hmax:
+        h = hmax
+
+    nacc = 0
+    nrej = 0
+    n_zero = 0  # consecutive switching events without progress in time
+    while True:
+        # next known time: a forcing change or the end
+        if jf < nf and ftimes[jf] < t_end:
+            t_stop = ftimes[jf]
+            is_edge = True
+        else:
+            t_stop = t_end
+            is_edge = False
+        if t >= t_stop:
+            if is_edge:
+                fe_old = fe
+                while jf < nf and ftimes[jf] <= t:
+                    fe = fvals[jf]
+                    jf += 1
+                if fe != fe_old:
+                    ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)
+                    k1 = _rhs(y, fe, zone, stuck, s, cg_st, P, M)
+                continue
+            break
+
+        # --- one Dormand-Prince step, repeated until accepted ---------------------
+        while True:
+            hh = h
+            truncated = False
+            if t + hh >= t_stop:
+                hh = t_stop - t
+                t_new = t_stop
+                truncated = True
+            elif t + 2.0 * hh > t_stop:
+                hh = 0.5 * (t_stop - t)
+                t_new = t + hh
+                truncated = True
+            else:
+                t_new = t + hh
+            if hh <= _EPS4 * abs(t) and not truncated:
+                io[IO_T] = t
+                return ST_STEP_UNDERFLOW, ev, nev
+            ynew, k2, k3, k4, k5, k6, k7, err = _dp_step(y, k1, hh, fe, zone, stuck, s, cg_st,
+                                                          P, M, rtol, atol)
+            if err <= 1.0:
+                break
+            nrej += 1
+            if not math.isfinite(err):
+                h = 0.2 * hh
+            else:
+                h = hh * max(0.2, 0.9 * err ** -0.2)
+        nacc += 1
+        # accepted: proposal for the next step
+        if err == 0.0:
+            fac = 10.0
+        else:
+            fac = min(10.0, max(0.2, 0.9 * err ** -0.2))
+        h_next = hh * fac
+        if truncated and h > h_next:
+            h_next = h  # a step cut short at a known time says nothing about the scale
+        if h_next > hmax:
+            h_next = hmax
+
+        # --- switching functions: which fire at the end of the step? ------------
+        have_q = False
+        q0 = q1 = q2 = q3 = (0.0, 0.0, 0.0, 0.0)
+        j_best = -1
+        t_best = t_new
+        y_best = ynew
+        for j in range(6):
+            if j == EV_FRONT_IN or j == EV_REAR_IN:
+                if zone != 0:
+                    continue
+            elif j == EV_FRONT_OUT:
+                if zone != 1:
+                    continue
+            elif j == EV_REAR_OUT:
+                if zone != -1:
+                    continue
+            elif j == EV_STOP:
+                if stuck or mug <= 0.0:
+                    continue
+            elif not stuck:
+                continue
+            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M)
+            if not _fires(j, fb):
+                continue
+            if not have_q:
+                q0 = _qrow(0, k1, k2, k3, k4, k5, k6, k7)
+                q1 = _qrow(1, k1, k2, k3, k4, k5, k6, k7)
+                q2 = _qrow(2, k1, k2, k3, k4, k5, k6, k7)
+                q3 = _qrow(3, k1, k2, k3, k4, k5, k6, k7)
+                have_q = True
+            # bracket [ta, tb]: phi does not fire at ta, fires at tb
+            ta = t
+            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M), 0.0)
+            tb = t_new
+            yb = ynew
+            side = 0
+            for it in range(200):
+                if tb - ta <= _EPS4 * max(abs(ta), abs(tb)) + 1e-300:
+                    break
+                if j_best >= 0 and ta >= t_best:
+                    break  # cannot beat the event already found earlier in this step
+                tm = 0.5 * (ta + tb)
+                if fb - fa > 0.0 and it % 8 != 7:
+                    tm = tb - fb * (tb - ta) / (fb - fa)   # Illinois regula falsi
+                    if not (tm > ta and tm < tb):
+                        tm = 0.5 * (ta + tb)
+                ym = _dense(t, hh, y, q0, q1, q2, q3, tm)
+                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M)
+                if _fires(j, fm):
+                    tb = tm
+                    fb = fm
+                    yb = ym
+                    if side == 1:
+                        fa *= 0.5
+                    side = 1
+                else:
+                    ta = tm
+                    fa = fm
+                    if side == -1:
+                        fb *= 0.5
+                    side = -1
+            if j_best < 0 or tb < t_best:
+                j_best = j
+                t_best = tb
+                y_best = yb
+
+        # --- samples inside (t, t_best] from the dense output ----------------------
+        while js < ns and stimes[js] <= t_best:
+            ts = stimes[js]
+            if ts == t_best:
+                ys = y_best
+            else:
+                if not have_q:
+                    q0 = _qrow(0, k1, k2, k3, k4, k5, k6, k7)
+                    q1 = _qrow(1, k1, k2, k3, k4, k5, k6, k7)
+                    q2 = _qrow(2, k1, k2, k3, k4, k5, k6, k7)
+                    q3 = _qrow(3, k1, k2, k3, k4, k5, k6, k7)
+                    have_q = True
+                ys = _dense(t, hh, y, q0, q1, q2, q3, ts)
+            if stuck:
+                ys = (ys[0], ys[1], y[2], 0.0)
+            _sample_row(samples, js, ts, ys)
+            js += 1
+
+        h = h_next
+        if j_best < 0:
+            t = t_new
+            y = ynew
+            k1 = k7   # FSAL
+            n_zero = 0
+            continue
+
+        # --- switch mode at the located instant -----------------------------------
+        if t_best <= t:
+            n_zero += 1
+            if n_zero > 1000:
+                io[IO_T] = t
+                return ST_ZENO, ev, nev
+        else:
+            n_zero = 0
+        t = t_best
+        y = y_best
+        if stuck:
+            y = (y[0], y[1], y[2], 0.0)
+        if j_best == EV_FRONT_IN:
+            zone = 1
+            ev, nev = _record(ev, nev, t, K_FRONT_START, y)
+        elif j_best == EV_REAR_IN:
+            zone = -1
+            ev, nev = _record(ev, nev, t, K_REAR_START, y)
+        elif j_best == EV_FRONT_OUT:
+            zone = 0
+            ev, nev = _record(ev, nev, t, K_FRONT_END, y)
+        elif j_best == EV_REAR_OUT:
+            zone = 0
+            ev, nev = _record(ev, nev, t, K_REAR_END, y)
+        elif j_best == EV_STOP:
+            # eq. (30): v_c reached 0 -- stick if the static bound holds, else slide on
+            y = (y[0], y[1], y[2], 0.0)
+            cg = map_cosg(y[2], M)
+            fx = map_fx(y[2], M)
+            f = f_inter(y[0], y[1], zone, cg, P) + fx
+            if abs(f) < mug:
+                stuck = True
+                s = 0.0
+                cg_st = cg
+                fx_st = fx
+                ev, nev = _record(ev, nev, t, K_STICK, y)
+            else:
+                s_new = 1.0 if f > 0.0 else -1.0
+                if s_new != s:
+                    ev, nev = _record(ev, nev, t, K_REVERSAL, y)
+                s = s_new
+        else:
+            # EV_BREAK: |F_i + F_x| reached mu G -- slide the way the net force points
+            f = f_inter(y[0], y[1], zone, cg_st, P) + fx_st
+            stuck = False
+            s = 1.0 if f > 0.0 else -1.0
+            ev, nev = _record(ev, nev, t, K_BREAKAWAY, y)
+        k1 = _rhs(y, fe, zone, stuck, s, cg_st, P, M)
+
+    # end: changes exactly at t_end apply to the returned state
+    fe_old = fe
+    while jf < nf and ftimes[jf] <= t_end:
+        fe = fvals[jf]
+        jf += 1
+    if fe != fe_old:
+        ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)
+    io[IO_T] = t
+    io[IO_XM] = y[0] + y[2]
+    io[IO_VM] = y[1] + y[3]
+    io[IO_XC] = y[2]
+    io[IO_VC] = y[3]
+    io[IO_STUCK] = 1.0 if stuck else 0.0
+    io[IO_FE] = fe
+    io[IO_H] = h
+    io[IO_NACC] = nacc
+    io[IO_NREJ] = nrej
+    return ST_OK, ev, nev

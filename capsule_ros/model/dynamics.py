@@ -1,0 +1,288 @@
+"""Vibro-impact dynamics of the capsule, eqs. (28)-(31).
+
+Two bodies on the x axis: the inner mass ``m_m`` (position ``x_m``), driven by
+the square-wave force ``F_e`` of eq. (28), and the shell ``m_c`` (``x_c``).
+With ``x_r = x_m - x_c`` and ``v_r = v_m - v_c`` the interaction force is
+eq. (29), the friction eq. (30) (Coulomb with stick, normal load
+``params.G``) and the motion eq. (31)::
+
+    m_m a_m = F_e - F_i,        m_c a_c = F_i + F_x(x_c) + F_f.
+
+``F_x(x_c)`` and ``gamma(x_c)`` come from a :class:`ResistanceMap` (linear
+interpolation; outside the grid its ``flat`` values).
+
+Naming of the two impact constraints (the ``m`` and ``n`` of P-l-m-n):
+
+* **front** = the k1/g1 spring, engaged while ``x_r > g1 cos(gamma)`` (inner
+  mass ahead of the shell, towards the head);
+* **rear** (back) = the k2/g2 spring, engaged while ``x_r < -g2 cos(gamma)``;
+  with ``g2 = 0`` it engages as soon as ``x_r < 0``.
+
+Switching is located, not smeared: impact start/end, slip -> stop (``v_c``
+reaches 0; then stick if ``|F_i + F_x| < mu G``, else slide on the other way),
+stick -> break-away (``|F_i + F_x|`` reaches ``mu G``) are root-found on the
+dense output of an adaptive Dormand-Prince 5(4) step and the integration
+restarts there in the new mode; the force changes of eq. (28) are known times
+the steps land on.  While stuck, ``x_c`` and ``v_c = 0`` are held exactly and
+only the inner mass moves.  With ``mu G = 0`` friction vanishes identically,
+so neither STICK nor REVERSAL events are reported.
+
+The compiled kernel lives in :mod:`._dynamics_kernel` (numba, cached on disk in
+the ``__pycache__`` beside it).
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from . import _dynamics_kernel as _k
+from .params import CapsuleParams, Excitation
+from .resistance import ResistanceMap
+
+__all__ = ['State', 'EventKind', 'EVENT_DTYPE', 'AdvanceResult', 'Dynamics', 'DynamicsError',
+           'simulate', 'forcing_from_excitation', 'energy']
+
+
+class DynamicsError(RuntimeError):
+    """The integration could not proceed (bad arguments or a numerical failure)."""
+
+
+class EventKind(enum.IntEnum):
+    """Kinds of located switching instants (``events['kind']``)."""
+
+    FRONT_IMPACT_START = _k.K_FRONT_START  #: x_r rises through g1 cos(gamma): k1 engages
+    FRONT_IMPACT_END = _k.K_FRONT_END      #: x_r falls back to g1 cos(gamma)
+    REAR_IMPACT_START = _k.K_REAR_START    #: x_r falls through -g2 cos(gamma): k2 engages
+    REAR_IMPACT_END = _k.K_REAR_END        #: x_r rises back to -g2 cos(gamma)
+    STICK = _k.K_STICK                     #: shell stops and static friction holds it
+    BREAKAWAY = _k.K_BREAKAWAY             #: |F_i + F_x| reaches mu G: the shell starts sliding
+    REVERSAL = _k.K_REVERSAL               #: shell stops and slides on the other way at once
+    FORCE_CHANGE = _k.K_FORCE_CHANGE       #: F_e changed (eq. 28 edge or a forcing entry)
+
+
+#: dtype of ``AdvanceResult.events`` (a view on the kernel's buffer, no copy)
+EVENT_DTYPE = np.dtype([('t', '<f8'), ('kind', '<i8'), ('x_c', '<f8'), ('x_r', '<f8'),
+                        ('v_r', '<f8')])
+
+_STATUS = {
+    _k.ST_BAD_SAMPLES: 'sample_times must be sorted and lie within [state.t, t_end]',
+    _k.ST_BAD_FORCING: 'forcing must be time-sorted (time, force) pairs of finite numbers',
+    _k.ST_STEP_UNDERFLOW: 'step size underflow',
+    _k.ST_ZENO: 'more than 1000 switching events at one instant (Zeno behaviour)',
+    _k.ST_NONFINITE: 'state is not finite',
+}
+
+
+@dataclass
+class State:
+    """Mutable snapshot of the two bodies (SI units)."""
+
+    t: float
+    x_m: float
+    v_m: float
+    x_c: float
+    v_c: float
+    stuck: bool = False   #: shell sticking (v_c == 0 held by static friction)
+    f_e: float = 0.0      #: excitation force currently applied [N]
+    h: float = 0.0        #: integrator step-size hint carried between calls (0: choose afresh)
+
+    @property
+    def x_r(self) -> float:
+        return self.x_m - self.x_c
+
+    @property
+    def v_r(self) -> float:
+        return self.v_m - self.v_c
+
+    def copy(self) -> 'State':
+        return State(self.t, self.x_m, self.v_m, self.x_c, self.v_c, self.stuck, self.f_e, self.h)
+
+
+@dataclass
+class AdvanceResult:
+    state: State          #: state at t_end
+    samples: np.ndarray   #: (n, 5): t, x_m, v_m, x_c, v_c at the requested sample_times
+    events: np.ndarray    #: EVENT_DTYPE records: t, kind, x_c, x_r, v_r, in time order
+    n_steps: int = 0      #: accepted integration steps
+    n_rejected: int = 0   #: rejected integration steps
+
+
+_EMPTY_F = np.empty(0)
+_EMPTY_S = np.empty(0)
+
+
+class Dynamics:
+    """Integrator of eqs. (28)-(31) for one parameter set and resistance map."""
+
+    def __init__(self, params: CapsuleParams, rmap: ResistanceMap, rtol: float = 1e-9,
+                 atol: float = 1e-12, max_step: float = math.inf) -> None:
+        for name, v in (('rtol', rtol), ('atol', atol)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f'{name} must be a positive finite number, got {v!r}')
+        if not (max_step > 0.0):
+            raise ValueError(f'max_step must be > 0, got {max_step!r}')
+        self.params = params
+        self.rmap = rmap
+        self.rtol = float(rtol)
+        self.atol = float(atol)
+        p = params
+        par = np.zeros(_k.N_PAR)
+        par[_k.P_MM], par[_k.P_MC], par[_k.P_K], par[_k.P_C] = p.m_m, p.m_c, p.k, p.c
+        par[_k.P_K1], par[_k.P_K2], par[_k.P_G1], par[_k.P_G2] = p.k1, p.k2, p.g1, p.g2
+        par[_k.P_MUG] = p.mu * p.G
+        par[_k.P_RTOL], par[_k.P_ATOL] = rtol, atol
+        par[_k.P_X0], par[_k.P_DX] = rmap.x0, rmap.dx
+        par[_k.P_FXF], par[_k.P_GAF] = rmap.flat[0], rmap.flat[4]
+        par[_k.P_HMAX] = max_step
+        self._par = par
+        self._fx = np.ascontiguousarray(rmap.F_x, dtype=np.float64)
+        self._ga = np.ascontiguousarray(rmap.gamma, dtype=np.float64)
+        self._kernel = _k.advance_kernel
+        self.muG = float(par[_k.P_MUG])
+
+    # ------------------------------------------------------------------ states
+    def initial_state(self, x_c: float = 0.0) -> State:
+        """At rest with ``x_r = 0``; stuck if static friction holds (``|F_x(x_c)| < mu G``)."""
+        fx = float(self.rmap.at(x_c, 'F_x'))
+        return State(0.0, float(x_c), 0.0, float(x_c), 0.0, abs(fx) < self.muG, 0.0, 0.0)
+
+    def advance(self, state: State, t_end: float,
+                forcing: Sequence[tuple[float, float]] | np.ndarray = (),
+                sample_times: np.ndarray | None = None) -> AdvanceResult:
+        """Integrate from ``state`` to ``t_end``.
+
+        ``forcing``: time-sorted (time, force) changes of F_e (a list of pairs or an
+        (n, 2) array); a change at ``time <= state.t`` applies at once, one at
+        ``time <= t_end`` is in the returned state, later ones are ignored (pass them
+        again next call).  ``sample_times``: sorted times in ``[state.t, t_end]``.
+        ``state`` is not modified.
+        """
+        io = np.array((state.t, state.x_m, state.v_m, state.x_c, state.v_c,
+                       1.0 if state.stuck else 0.0, state.f_e, state.h, 0.0, 0.0))
+        if not (t_end >= state.t):
+            raise ValueError(f't_end = {t_end!r} is before state.t = {state.t!r}')
+        if len(forcing):
+            fa = np.asarray(forcing, dtype=np.float64)
+            if fa.ndim != 2 or fa.shape[1] != 2:
+                raise ValueError(f'forcing must be (time, force) pairs, got shape {fa.shape}')
+            ft = np.ascontiguousarray(fa[:, 0])
+            fv = np.ascontiguousarray(fa[:, 1])
+        else:
+            ft = fv = _EMPTY_F
+        if sample_times is None:
+            st = _EMPTY_S
+        else:
+            st = np.ascontiguousarray(sample_times, dtype=np.float64).reshape(-1)
+        samples = np.empty((st.shape[0], 5))
+        status, buf, n = self._kernel(io, float(t_end), self._par, self._fx, self._ga, ft, fv,
+                                      st, samples, 16)
+        if status:
+            msg = _STATUS.get(status, f'kernel status {status}')
+            if status in (_k.ST_BAD_SAMPLES, _k.ST_BAD_FORCING, _k.ST_NONFINITE):
+                raise ValueError(msg)
+            raise DynamicsError(f'{msg} at t = {io[0]!r}')
+        events = buf[:n].view(EVENT_DTYPE).reshape(n)
+        new = State(float(io[0]), float(io[1]), float(io[2]), float(io[3]), float(io[4]),
+                    bool(io[5]), float(io[6]), float(io[7]))
+        return AdvanceResult(new, samples, events, int(io[8]), int(io[9]))
+
+    # ----------------------------------------------------------------- derived
+    def derived(self, samples: np.ndarray, f_e: np.ndarray | float) -> dict[str, np.ndarray]:
+        """Forces and map quantities at each sample row (t, x_m, v_m, x_c, v_c).
+
+        Keys: F_i, F_x, F_f, gamma, delta_max, F_y, M, x_r, v_r, a_m, a_c, stuck.
+        ``stuck`` is inferred as ``v_c == 0 and |F_i + F_x| < mu G`` (the kernel holds
+        v_c at exactly 0 while stuck); then ``F_f = -(F_i + F_x)`` (eq. 30).
+        """
+        s = np.asarray(samples, dtype=np.float64).reshape(-1, 5)
+        p = self.params
+        x_m, v_m, x_c, v_c = s[:, 1], s[:, 2], s[:, 3], s[:, 4]
+        x_r = x_m - x_c
+        v_r = v_m - v_c
+        m = self.rmap.sample(x_c)
+        cg = np.cos(m['gamma'])
+        f_i = interaction_force(p, x_r, v_r, cg)
+        f = f_i + m['F_x']
+        mug = self.muG
+        stuck = (v_c == 0.0) & (np.abs(f) < mug)
+        f_f = np.where(v_c != 0.0, -np.sign(v_c) * mug,                  # eq. (30)
+                       np.where(stuck, -f, -np.sign(f) * mug))
+        fe = np.broadcast_to(np.asarray(f_e, dtype=np.float64), x_m.shape)
+        a_m = (fe - f_i) / p.m_m                                          # eq. (31)
+        a_c = (f + f_f) / p.m_c
+        return {'F_i': f_i, 'F_x': m['F_x'], 'F_f': f_f, 'gamma': m['gamma'],
+                'delta_max': m['delta_max'], 'F_y': m['F_y'], 'M': m['M'],
+                'x_r': x_r, 'v_r': v_r, 'a_m': a_m, 'a_c': a_c, 'stuck': stuck}
+
+
+def interaction_force(p: CapsuleParams, x_r, v_r, cos_gamma):
+    """F_i of eq. (29) (numpy, vectorised)."""
+    x_r = np.asarray(x_r, dtype=np.float64)
+    front = x_r > p.g1 * cos_gamma
+    rear = x_r < -p.g2 * cos_gamma
+    return (p.k * x_r + p.c * v_r                                          # eq. (29)
+            + np.where(front, p.k1 * (x_r - p.g1 * cos_gamma), 0.0)
+            + np.where(rear, p.k2 * (x_r + p.g2 * cos_gamma), 0.0))
+
+
+def energy(p: CapsuleParams, samples: np.ndarray, cos_gamma=1.0) -> np.ndarray:
+    """Kinetic plus spring (k, k1, k2) energy at each sample row (no map potential)."""
+    s = np.asarray(samples, dtype=np.float64).reshape(-1, 5)
+    x_r = s[:, 1] - s[:, 3]
+    d1 = np.maximum(x_r - p.g1 * cos_gamma, 0.0)
+    d2 = np.minimum(x_r + p.g2 * cos_gamma, 0.0)
+    return (0.5 * p.m_m * s[:, 2] ** 2 + 0.5 * p.m_c * s[:, 4] ** 2 + 0.5 * p.k * x_r ** 2
+            + 0.5 * p.k1 * d1 ** 2 + 0.5 * p.k2 * d2 ** 2)
+
+
+def forcing_from_excitation(excitation: Excitation, t0: float, t1: float) -> np.ndarray:
+    """(n, 2) array of the eq. (28) force changes in ``[t0, t1]``, the value at t0 first.
+
+    Edge times are ``n T`` and ``(n + D) T`` computed from the period index, so
+    long runs do not accumulate drift.
+    """
+    T = excitation.period
+    n0 = math.floor(t0 / T)
+    n1 = math.floor(t1 / T) + 1
+    n = np.arange(n0, n1 + 1, dtype=np.float64)
+    on = n * T
+    off = (n + excitation.duty_cycle) * T
+    times = np.empty(2 * n.size)
+    vals = np.empty(2 * n.size)
+    times[0::2], times[1::2] = on, off
+    vals[0::2], vals[1::2] = excitation.amplitude, 0.0
+    keep = (times > t0) & (times <= t1)
+    first = np.array([[t0, excitation.force(t0)]])
+    return np.concatenate([first, np.column_stack([times[keep], vals[keep]])])
+
+
+def simulate(params: CapsuleParams, rmap: ResistanceMap, excitation: Excitation,
+             duration: float, x_c0: float = 0.0, sample_rate: float = 1000.0,
+             **tol) -> dict[str, np.ndarray]:
+    """Run from rest at ``x_c0`` for ``duration`` s under eq. (28); uniform samples.
+
+    Returns arrays t, x_c, v_c, x_m, v_m, F_e, F_i, F_x, F_f, gamma (and the other
+    :meth:`Dynamics.derived` keys), plus ``events`` (EVENT_DTYPE).
+    """
+    if not (duration > 0.0 and math.isfinite(duration)):
+        raise ValueError(f'duration must be a positive finite number, got {duration!r}')
+    if not (sample_rate > 0.0 and math.isfinite(sample_rate)):
+        raise ValueError(f'sample_rate must be a positive finite number, got {sample_rate!r}')
+    dyn = Dynamics(params, rmap, **tol)
+    n = int(math.floor(duration * sample_rate * (1.0 + 1e-12))) + 1
+    t = np.arange(n) / sample_rate
+    t = t[t <= duration]
+    forcing = forcing_from_excitation(excitation, 0.0, duration)
+    res = dyn.advance(dyn.initial_state(x_c0), duration, forcing, t)
+    idx = np.searchsorted(forcing[:, 0], t, side='right') - 1
+    f_e = forcing[np.maximum(idx, 0), 1]
+    s = res.samples
+    out = {'t': s[:, 0], 'x_c': s[:, 3], 'v_c': s[:, 4], 'x_m': s[:, 1], 'v_m': s[:, 2],
+           'F_e': f_e}
+    out.update(dyn.derived(s, f_e))
+    out['events'] = res.events
+    return out
