@@ -1,0 +1,294 @@
+"""Start simulator, coil driver and (optionally) recorder together, without ``ros2 launch``.
+
+Used by ``capsule-ros run`` and ``python -m capsule_ros.launcher``.  Every
+child runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and one
+``ROS_DOMAIN_ID`` (the environment's, else a free-looking one, printed).
+Parameters: the params file (default: the installed ``config/default.yaml``)
+plus a generated overrides file with node-specific sections (a plain
+``-p`` would lose against the node's section of the params file).
+
+With ``--duration`` the simulator stops at that sim time (``end_time``) and
+exits once the recorder has everything; the launcher then stops the coil
+driver and the recorder (SIGINT, so the MCAP file is closed properly) and,
+with ``--summary``, prints what happened, read back from the recording.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+__all__ = ['add_arguments', 'run', 'main', 'pick_domain_id', 'summarize']
+
+NODES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f'must be finite, got {text!r}')
+    return v
+
+
+def _nonneg(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f'must be >= 0, got {text!r}')
+    return v
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``capsule-ros run``."""
+    p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: installed config/default.yaml)')
+    p.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
+                   help='simulator parameter override, e.g. --set folds.height=[0.0033] (repeatable)')
+    p.add_argument('--amplitude', type=_nonneg, help='coil driver P_d [N]')
+    p.add_argument('--frequency', type=_finite, help='coil driver frequency [Hz]')
+    p.add_argument('--duty-cycle', type=_finite, help='coil driver duty cycle D')
+    p.add_argument('--real-time-factor', '--rtf', type=_nonneg, dest='rtf',
+                   help='simulator real_time_factor (0 = as fast as possible)')
+    p.add_argument('--publish-rate', type=_finite, help='simulator publish_rate [Hz]')
+    p.add_argument('--duration', type=_nonneg, default=0.0,
+                   help='stop after this much sim time [s] (0 = until Ctrl-C)')
+    p.add_argument('--record', metavar='FILE.mcap', help='record to this MCAP file (default: no recording)')
+    p.add_argument('--topics', nargs='*', default=None, help='topics to record (default: all)')
+    p.add_argument('--no-sync', action='store_true', help='simulator coil_sync false (plain force input)')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+    p.add_argument('--log-dir', metavar='DIR', help='write each node\'s output to DIR/<node>.log '
+                   '(default: the nodes print to this terminal)')
+    p.add_argument('--summary', action='store_true', help='print a summary of the recording at the end')
+    p.add_argument('--timeout', type=_nonneg, default=0.0,
+                   help='wall-clock limit [s]; 0 = none (stops everything, exit code 3)')
+
+
+def _domain_in_use(domain: int) -> bool:
+    """A participant of ``domain`` on this host holds its unicast discovery port (RTPS: 7410 + 250 d + 2 i)."""
+    for i in range(4):
+        port = 7400 + 250 * domain + 10 + 2 * i
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(('127.0.0.1', port))
+        except OSError:
+            return True
+        finally:
+            s.close()
+    return False
+
+
+def pick_domain_id(lo: int = 10, hi: int = 101) -> int:
+    """A domain id in [lo, hi] whose discovery ports look free, starting from a pid-based offset."""
+    n = hi - lo + 1
+    start = os.getpid() % n
+    for k in range(n):
+        d = lo + (start + k) % n
+        if not _domain_in_use(d):
+            return d
+    return lo + start
+
+
+def _default_config() -> Path:
+    from .config import default_config_path
+    return default_config_path()
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    from .config import parse_overrides
+    sim: dict[str, Any] = {}
+    for name, value in parse_overrides(args.set).items():
+        sim[name] = [float(v) for v in value] if isinstance(value, list) else (
+            float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
+    if args.rtf is not None:
+        sim['real_time_factor'] = float(args.rtf)
+    if args.publish_rate is not None:
+        sim['publish_rate'] = float(args.publish_rate)
+    if args.duration:
+        sim['end_time'] = float(args.duration)
+    if args.no_sync:
+        sim['coil_sync'] = False
+    if args.record:
+        sim['wait_for_recorder'] = True
+    drv: dict[str, Any] = {}
+    for key in ('amplitude', 'frequency', 'duty_cycle'):
+        v = getattr(args, key)
+        if v is not None:
+            drv[key] = float(v)
+    rec: dict[str, Any] = {}
+    if args.record:
+        rec['output'] = str(Path(args.record).resolve())
+        if args.topics:
+            rec['topics'] = list(args.topics)
+    return {NODES['simulator']: sim, NODES['coil_driver']: drv, NODES['recorder']: rec}
+
+
+class _Child:
+    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path | None) -> None:
+        self.name = name
+        self.log = open(log_dir / f'{name}.log', 'wb') if log_dir else None
+        self.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=self.log or None, stderr=subprocess.STDOUT if self.log else None,
+                                     start_new_session=True)
+
+    def stop(self, timeout: float = 10.0) -> int:
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.proc.poll() is not None:
+                break
+            try:
+                self.proc.send_signal(sig)
+                self.proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+            except ProcessLookupError:
+                break
+        if self.log:
+            self.log.close()
+        return self.proc.returncode if self.proc.returncode is not None else -9
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the nodes; returns 0 on a clean run (2: bad options, 3: timeout, else a child's code)."""
+    from .model.params import ParameterError
+    try:
+        config = Path(args.config).resolve() if args.config else _default_config()
+        if not config.is_file():
+            raise ParameterError(f'parameters file {config} does not exist')
+        overrides = _overrides(args)
+    except (ParameterError, FileNotFoundError) as exc:
+        print(f'capsule-ros run: {exc}', file=sys.stderr)
+        return 2
+    domain = args.domain_id if args.domain_id is not None else (
+        int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
+    env = dict(os.environ)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    log_dir = Path(args.log_dir) if args.log_dir else None
+    if log_dir:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    if args.record:
+        Path(args.record).resolve().parent.mkdir(parents=True, exist_ok=True)
+    print(f'[launcher] ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), params {config}',
+          flush=True)
+    with tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='capsule_run_', delete=False) as fh:
+        yaml.safe_dump({node: {'ros__parameters': values} for node, values in overrides.items() if values}
+                       or {'/**': {'ros__parameters': {}}}, fh)
+        override_file = fh.name
+    names = (['recorder'] if args.record else []) + ['simulator', 'coil_driver']
+    children: list[_Child] = []
+    t_start = time.monotonic()
+    code = 0
+    interrupted = False
+
+    def _sigint(signum, frame):  # noqa: ARG001
+        nonlocal interrupted
+        interrupted = True
+
+    old = signal.signal(signal.SIGINT, _sigint)
+    old_term = signal.signal(signal.SIGTERM, _sigint)
+    try:
+        for name in names:
+            cmd = [sys.executable, '-m', f'capsule_ros.nodes.{name}', '--ros-args',
+                   '--params-file', str(config), '--params-file', override_file]
+            children.append(_Child(name, cmd, env, log_dir))
+        sim = next(c for c in children if c.name == 'simulator')
+        while not interrupted:
+            if sim.proc.poll() is not None:
+                break
+            dead = [c for c in children if c.proc.poll() is not None]
+            if dead:
+                print(f'[launcher] {dead[0].name} exited with code {dead[0].proc.returncode}', file=sys.stderr)
+                code = dead[0].proc.returncode or 1
+                break
+            if args.timeout and time.monotonic() - t_start > args.timeout:
+                print(f'[launcher] timeout after {args.timeout:g} s: stopping', file=sys.stderr)
+                code = 3
+                break
+            time.sleep(0.05)
+        if sim.proc.poll() is not None and code == 0:
+            code = sim.proc.returncode
+            if code:
+                print(f'[launcher] simulator exited with code {code}', file=sys.stderr)
+    finally:
+        order = sorted(children, key=lambda c: {'coil_driver': 0, 'simulator': 1, 'recorder': 2}[c.name])
+        for c in order:
+            rc = c.stop()
+            if rc not in (0, -signal.SIGINT, 130) and code == 0 and not interrupted:
+                print(f'[launcher] {c.name} stopped with code {rc}', file=sys.stderr)
+        signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGTERM, old_term)
+        os.unlink(override_file)
+    wall = time.monotonic() - t_start
+    print(f'[launcher] done in {wall:.1f} s wall, exit code {code}', flush=True)
+    if args.summary and args.record and code == 0:
+        try:
+            print(summarize(args.record, config, args.set))
+        except Exception as exc:  # noqa: BLE001 - a summary problem must say why
+            print(f'[launcher] cannot summarize {args.record}: {exc}', file=sys.stderr)
+            return 1
+    return code
+
+
+def summarize(path: str | os.PathLike, config: str | os.PathLike | None = None,
+              overrides: Sequence[str] = ()) -> str:
+    """Duration, distance, mean speed, fold crossing and message counts of a recording."""
+    import numpy as np
+
+    from .bag import read_messages, summary
+    from .config import load_capsule_params, parse_overrides
+    params = load_capsule_params(config, parse_overrides(list(overrides)))
+    t, x_c = [], []
+    names: list[str] | None = None
+    for topic, _, msg in read_messages(path, topics=['/capsule/state']):
+        if names is None:
+            names = list(msg.name)
+        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        x_c.append(msg.position[names.index('x_c')])
+    lines = [f'recording {path}']
+    if not t:
+        return '\n'.join(lines + ['  no /capsule/state messages'])
+    t_arr, x = np.asarray(t), np.asarray(x_c)
+    dur = t_arr[-1] - t_arr[0]
+    dist = x[-1] - x[0]
+    lines.append(f'  sim time {t_arr[0]:.3f} .. {t_arr[-1]:.3f} s ({dur:.3f} s), {len(t)} states')
+    lines.append(f'  x_c {x[0] * 1e3:.3f} -> {x[-1] * 1e3:.3f} mm: distance {dist * 1e3:.3f} mm, '
+                 f'mean speed {dist / dur * 1e3 if dur > 0 else 0.0:.3f} mm/s')
+    for k, f in enumerate(params.folds):
+        head = np.flatnonzero(x >= f.x_b)
+        clear = f.x_b + f.w + params.L + params.R   # tail sphere beyond the fold
+        tail = np.flatnonzero(x >= clear)
+        if len(tail):
+            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: CROSSED; head centre over x_b at '
+                         f't = {t_arr[head[0]]:.3f} s, tail clear of the fold (x_c >= {clear * 1e3:.3f} mm) '
+                         f'at t = {t_arr[tail[0]]:.3f} s')
+        elif len(head):
+            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: head over x_b at t = {t_arr[head[0]]:.3f} s, '
+                         'tail not clear')
+        else:
+            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: NOT crossed (max x_c {x.max() * 1e3:.3f} mm)')
+    s = summary(path)
+    lines.append('  messages per topic:')
+    for name, info in sorted(s.topics.items()):
+        lines.append(f'    {name:32s} {info.message_count:8d}  {info.type}')
+    return '\n'.join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog='python -m capsule_ros.launcher', description=__doc__.split('\n')[0])
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
