@@ -178,6 +178,11 @@ class PeriodClass:
     def label(self) -> str:
         return f'P-{self.l}-{self.m}-{self.n}' if self.periodic else 'irregular'
 
+    @property
+    def paper_label(self) -> str:
+        """Front and rear counts swapped (``P-1-0-2`` -> ``P-1-2-0``, see classify.py)."""
+        return f'P-{self.l}-{self.n}-{self.m}' if self.periodic else 'irregular'
+
     def __str__(self) -> str:
         return self.label
 
@@ -189,9 +194,10 @@ def period_class(section: np.ndarray, front: np.ndarray, rear: np.ndarray,
 
     ``section``: ``(K+1, 2)`` points at consecutive period starts; ``front``/``rear``:
     ``(K,)`` impact counts of the K periods between them; ``scale``: ranges of
-    ``x_r`` and ``v_r`` the distances are normalized by.  The smallest ``l <= K//2``
-    (and ``<= max_period``) whose points repeat after ``l`` periods within ``rtol``
-    and whose ``l``-period blocks all have the same counts wins.
+    ``x_r`` and ``v_r`` over the window (the tolerance is relative to at least these).  The classification is
+    :func:`capsule_ros.analysis.classify.classify` (Sec. 3.3 analyses) when that
+    module is there, else the same rule here: the smallest ``l <= K//2`` whose
+    points repeat after ``l`` periods within ``rtol`` and whose counts repeat too.
     """
     pts = np.asarray(section, dtype=float)
     front = np.asarray(front, dtype=int)
@@ -203,17 +209,26 @@ def period_class(section: np.ndarray, front: np.ndarray, rear: np.ndarray,
     sv = scale[1] if scale[1] > 0 else 1.0
     norm = pts / np.array([sx, sv])
     top = K // 2 if max_period is None else min(K // 2, max_period)
+    try:
+        from .classify import classify
+    except ImportError:  # pragma: no cover - the Sec. 3.3 module is missing
+        classify = None
+    if classify is not None and top >= 1:
+        mc = classify(pts, front, rear, max_period=top, rtol=rtol, floor=(sx, sv))
+        if mc.period is None:
+            d = min(float(np.max(np.abs(norm[l:] - norm[:-l]))) for l in range(1, top + 1))
+            return PeriodClass(None, None, None, K, d)
+        l = mc.period  # noqa: E741
+        d = float(np.max(np.abs(norm[l:] - norm[:-l])))
+        return PeriodClass(l, mc.front, mc.rear, K, d)
     best = math.inf
     for l in range(1, top + 1):  # noqa: E741
-        d = np.max(np.abs(norm[l:] - norm[:-l]))
-        best = min(best, float(d))
+        d = float(np.max(np.abs(norm[l:] - norm[:-l])))
+        best = min(best, d)
         if d > rtol:
             continue
-        blocks = K // l
-        fb = front[:blocks * l].reshape(blocks, l).sum(axis=1)
-        rb = rear[:blocks * l].reshape(blocks, l).sum(axis=1)
-        if np.all(fb == fb[0]) and np.all(rb == rb[0]):
-            return PeriodClass(l, int(fb[0]), int(rb[0]), K, float(d))
+        if np.array_equal(front[l:], front[:-l]) and np.array_equal(rear[l:], rear[:-l]):
+            return PeriodClass(l, int(front[-l:].sum()), int(rear[-l:].sum()), K, d)
     return PeriodClass(None, None, None, K, best if math.isfinite(best) else float('nan'))
 
 
@@ -594,8 +609,11 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
         k = s.steady_starts.size - 1
         lines.append(f'steady state: last {k} periods from t = {s.steady_starts[0]:.4f} s')
     if s.period is not None:
-        lines.append(f'period class: {s.period.label} (front = k1 constraint towards the head, '
-                     f'rear = k2; max normalized mismatch {s.period.mismatch:.2e})')
+        paper = (f'; {s.period.paper_label} with front and rear swapped as the paper reads them'
+                 if s.period.periodic and s.period.m != s.period.n else '')
+        lines.append(f'period class: {s.period.label} (P-l-m-n: m front impacts on the k1 '
+                     f'constraint, towards the head, n rear impacts on k2, in l periods{paper}; '
+                     f'max normalized mismatch {s.period.mismatch:.2e})')
     if s.front_per_period is not None:
         lines.append(f'impacts per period: front {s.front_per_period:.3f}, '
                      f'rear {s.rear_per_period:.3f}')

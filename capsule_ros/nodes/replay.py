@@ -1,0 +1,319 @@
+"""``capsule_replay``: publishes the messages of an MCAP recording on their topics, timed as recorded.
+
+The messages are published as the recorded CDR bytes (``Publisher.publish(bytes)``
+publishes an already serialized message), so a subscriber receives exactly what
+the recorder received.  Timing follows the recording's log times (the
+recorder's receive times): a message is due ``(log_time - first_log_time) / rate``
+wall seconds after the start, pauses excluded.  Files cut short by a crash are
+played as far as they are readable.
+
+``/clock``: with ``publish_clock`` (default true) the recording's ``/clock``
+messages are played whatever ``topics`` says; a recording without ``/clock``
+gets a synthesized ``rosgraph_msgs/Clock`` holding each message's log time,
+published just before the message.  With ``publish_clock`` false ``/clock`` is
+treated like any other topic.
+
+QoS of each publisher: from the channel's recorded ``offered_qos_profiles``
+(reliable if any recorded publisher was, transient local if any was, the
+largest keep-last depth), else the default (reliable, volatile, keep last 10).
+
+Parameters: ``bag`` (path, required), ``rate`` (> 0, default 1), ``loop``,
+``topics`` (names to play, empty = all), ``start_paused``, ``publish_clock``,
+``min_subscribers`` (wait until every publisher has that many subscriptions
+before playing; 0 = do not wait), ``exit_at_end`` (default true: leave once
+everything is played and acknowledged).  ``rate`` and ``loop`` may be changed
+while playing.
+
+Services (std_srvs/Trigger): ``capsule_replay/pause``, ``capsule_replay/resume``.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from ._common import declare, prepare_environment, run_node
+
+prepare_environment()
+from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from ..bag.reader import NotMcapError, TruncatedBagWarning, read_raw_messages, summary  # noqa: E402
+
+__all__ = ['Replay', 'main', 'qos_from_offers']
+
+NODE_NAME = 'capsule_replay'
+CLOCK_TOPIC = '/clock'
+MAX_RATE = 1000.0
+
+
+def qos_from_offers(offers: list[dict]) -> QoSProfile:
+    """Publisher QoS matching what the recorded publishers offered (default QoS if none)."""
+    if not offers:
+        return QoSProfile(depth=10)
+    def pol(o: dict, key: str) -> str:
+        return str(o.get(key, '')).lower()
+    reliable = any(pol(o, 'reliability') in ('reliable', '1') for o in offers)
+    latched = any(pol(o, 'durability') in ('transient_local', '1') for o in offers)
+    keep_all = all(pol(o, 'history') in ('keep_all', '2') for o in offers)
+    depth = max([int(o.get('depth', 0) or 0) for o in offers] + [1])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _import_type(type_name: str) -> Any:
+    package, namespace, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{namespace}'), name)
+
+
+def _normalize(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+class Replay(Node):
+    """Plays one MCAP file; the playing runs in its own thread."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.exit_code = 0
+        bag = declare(self, 'bag', '', 'path of the .mcap file to play', read_only=True)
+        self._rate = declare(self, 'rate', 1.0, 'playback speed factor (> 0; 2 = twice as fast)',
+                             lo=0.0, hi=MAX_RATE, extra='> 0')
+        self._loop = bool(declare(self, 'loop', False, 'start again at the end'))
+        self.declare_parameter('topics', [], _string_array_descriptor(
+            'topics to play (empty = all); /clock follows publish_clock'))
+        self._publish_clock = bool(declare(self, 'publish_clock', True,
+                                           "play /clock (the recording's, or log times)",
+                                           read_only=True))
+        paused = bool(declare(self, 'start_paused', False, 'wait for ~/resume before playing',
+                              read_only=True))
+        self._min_subs = int(declare(self, 'min_subscribers', 0, 'before playing, wait until '
+                                     'every publisher has this many subscriptions', lo=0,
+                                     hi=1000, integer=True, read_only=True))
+        self._exit_at_end = bool(declare(self, 'exit_at_end', True, 'exit when everything is '
+                                         'played (not looping)', read_only=True))
+        if self._rate <= 0.0:
+            raise ValueError(f'parameter rate: refused {self._rate!r} (must be > 0)')
+        if not bag:
+            raise ValueError('parameter bag: no file given (-p bag:=RUN.mcap)')
+        self._path = Path(bag).expanduser()
+        if not self._path.is_file():
+            raise ValueError(f'parameter bag: {self._path} does not exist or is not a file')
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
+            try:
+                info = summary(self._path)
+            except NotMcapError as exc:
+                raise ValueError(f'parameter bag: {exc}') from None
+        if not info.complete:
+            self.get_logger().warning(f'{self._path} was not closed properly: playing the '
+                                      f'readable part ({info.stop_reason})')
+        del caught
+        wanted = {_normalize(t) for t in (self.get_parameter('topics').value or [])}
+        self._has_clock = CLOCK_TOPIC in info.topics and info.topics[CLOCK_TOPIC].message_count > 0
+        self._pubs: dict[str, Any] = {}
+        for name, ts in info.topics.items():
+            selected = (not wanted or name in wanted or
+                        (name == CLOCK_TOPIC and self._publish_clock))
+            if not selected or ts.message_count == 0:
+                continue
+            try:
+                msg_type = _import_type(ts.type)
+            except (ImportError, AttributeError, ValueError) as exc:
+                self.get_logger().warning(f'topic {name}: type {ts.type!r} not importable ({exc}); '
+                                          'not played')
+                continue
+            self._pubs[name] = self.create_publisher(msg_type, name,
+                                                     qos_from_offers(ts.offered_qos_profiles))
+        missing = sorted(wanted - set(info.topics))
+        if missing:
+            self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
+        self._clock_pub = None
+        if self._publish_clock and not self._has_clock:
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10)
+        self._total = sum(info.topics[n].message_count for n in self._pubs)
+        self.get_logger().info(f'playing {self._path}: {self._total} messages on '
+                               f'{len(self._pubs)} topics, {info.duration_ns * 1e-9:.3f} s '
+                               f'at rate {self._rate:g}' + (' (paused)' if paused else '')
+                               + ('' if self._has_clock or not self._clock_pub
+                                  else '; /clock from log times'))
+
+        self._cv = threading.Condition()
+        self._paused = paused
+        self._stop = False
+        self.finished = threading.Event()
+        self.published = 0
+        # bag-time clock: bag_now = anchor_bag + (wall - anchor_wall) * rate while playing
+        self._anchor_bag: int | None = None
+        self._anchor_wall = 0
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._applied)
+        self.create_service(Trigger, '~/pause', self._srv_pause)
+        self.create_service(Trigger, '~/resume', self._srv_resume)
+        self._thread = threading.Thread(target=self._run, name='replay', daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ parameters
+    def _validate(self, params: list[Any]) -> SetParametersResult:
+        for p in params:
+            if p.name == 'rate':
+                v = p.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v <= MAX_RATE):
+                    self.get_logger().warning(f'parameter rate: refused {v!r} (must be in (0, '
+                                              f'{MAX_RATE:g}])')
+                    return SetParametersResult(successful=False, reason='rate must be > 0')
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params: list[Any]) -> None:
+        for p in params:
+            if p.name == 'rate':
+                with self._cv:
+                    now = time.monotonic_ns()
+                    if self._anchor_bag is not None and not self._paused:
+                        self._anchor_bag = self._bag_now(now)
+                        self._anchor_wall = now
+                    self._rate = float(p.value)
+                    self._cv.notify_all()
+            elif p.name == 'loop':
+                self._loop = bool(p.value)
+
+    # ------------------------------------------------------------------ services
+    def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._cv:
+            response.success = True
+            response.message = 'already paused' if self._paused else 'paused'
+            if not self._paused:
+                if self._anchor_bag is not None:
+                    self._anchor_bag = self._bag_now(time.monotonic_ns())
+                self._paused = True
+                self._cv.notify_all()
+        return response
+
+    def _srv_resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._cv:
+            response.success = True
+            response.message = 'resumed' if self._paused else 'not paused'
+            if self._paused:
+                self._paused = False
+                self._anchor_wall = time.monotonic_ns()
+                self._cv.notify_all()
+        return response
+
+    # ------------------------------------------------------------------ playing
+    def _bag_now(self, wall: int) -> int:
+        return self._anchor_bag + int((wall - self._anchor_wall) * self._rate)
+
+    def _wait_until_due(self, log_ns: int) -> bool:
+        """Block until bag time reaches ``log_ns`` (False: stopping)."""
+        with self._cv:
+            while not self._stop:
+                if self._paused:
+                    self._cv.wait()
+                    continue
+                now = time.monotonic_ns()
+                if self._anchor_bag is None:
+                    self._anchor_bag, self._anchor_wall = log_ns, now
+                ahead = log_ns - self._bag_now(now)
+                if ahead <= 0:
+                    return True
+                self._cv.wait(timeout=min(ahead / self._rate * 1e-9, 0.5))
+            return False
+
+    def _wait_for_subscribers(self) -> bool:
+        pubs = list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else [])
+        logged = False
+        while not self._stop:
+            if all(p.get_subscription_count() >= self._min_subs for p in pubs):
+                return True
+            if not logged:
+                self.get_logger().info(f'waiting for {self._min_subs} subscriber(s) on every topic')
+                logged = True
+            time.sleep(0.02)
+        return False
+
+    def _run(self) -> None:
+        try:
+            if self._min_subs and not self._wait_for_subscribers():
+                return
+            while not self._stop:
+                self._play_once()
+                if self._stop or not self._loop:
+                    break
+                with self._cv:
+                    self._anchor_bag = None  # next pass starts at once, timed afresh
+            if not self._stop:
+                self._drain()
+                self.get_logger().info(f'done: published {self.published} messages')
+        except Exception as exc:  # never die silently
+            self.get_logger().error(f'playing failed: {type(exc).__name__}: {exc}')
+            self.exit_code = 1
+        finally:
+            self.finished.set()
+
+    def _play_once(self) -> None:
+        pubs = self._pubs
+        clock_pub = self._clock_pub
+        last_clock = -1
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always', TruncatedBagWarning)
+            for m in read_raw_messages(self._path, topics=list(pubs)):
+                if not self._wait_until_due(m.log_time_ns):
+                    return
+                if clock_pub is not None and m.log_time_ns > last_clock:
+                    last_clock = m.log_time_ns
+                    clk = Clock()
+                    clk.clock.sec, clk.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
+                    clock_pub.publish(serialize_message(clk))
+                pubs[m.topic].publish(bytes(m.data))
+                self.published += 1
+        for w in caught:
+            if issubclass(w.category, TruncatedBagWarning):
+                self.get_logger().warning(str(w.message))
+
+    def _drain(self) -> None:
+        """Give reliable subscribers the time to receive the last messages."""
+        from rclpy.duration import Duration
+        pubs = list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else [])
+        for p in pubs:
+            try:
+                p.wait_for_all_acked(Duration(seconds=3.0))
+            except Exception:  # best effort publisher or shutting down
+                pass
+
+    # ------------------------------------------------------------------ life cycle
+    def spin_with(self, executor: Any) -> None:
+        while not self.finished.is_set() or not self._exit_at_end:
+            executor.spin_once(timeout_sec=0.1)
+        # answer what is pending (e.g. a last service call) before leaving
+        executor.spin_once(timeout_sec=0.0)
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join(timeout=5.0)
+
+
+def _string_array_descriptor(description: str):
+    from rcl_interfaces.msg import ParameterDescriptor
+    return ParameterDescriptor(description=description, type=ParameterType.PARAMETER_STRING_ARRAY,
+                               read_only=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Replay, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
