@@ -30,5 +30,9 @@ setup(
             'replay = capsule_ros.nodes.replay:main',
             'fold_climber = capsule_ros.nodes.fold_climber:main',
         ],
+        # the controller-testing fixtures (capsule_sim) for any pytest suite
+        'pytest11': [
+            'capsule_ros = capsule_ros.testing',
+        ],
     },
 )
