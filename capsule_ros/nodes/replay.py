@@ -41,6 +41,7 @@ from ._common import declare, prepare_environment, run_node
 prepare_environment()
 from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -91,8 +92,11 @@ class Replay(Node):
         self._rate = declare(self, 'rate', 1.0, 'playback speed factor (> 0; 2 = twice as fast)',
                              lo=0.0, hi=MAX_RATE, extra='> 0')
         self._loop = bool(declare(self, 'loop', False, 'start again at the end'))
-        self.declare_parameter('topics', [], _string_array_descriptor(
-            'topics to play (empty = all); /clock follows publish_clock'))
+        # typed without a value: a default of [] would make it a byte array (rclpy infers)
+        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
+                                        _string_array_descriptor(
+                                            'topics to play (empty = all); /clock follows '
+                                            'publish_clock')).value or []
         self._publish_clock = bool(declare(self, 'publish_clock', True,
                                            "play /clock (the recording's, or log times)",
                                            read_only=True))
@@ -120,7 +124,7 @@ class Replay(Node):
             self.get_logger().warning(f'{self._path} was not closed properly: playing the '
                                       f'readable part ({info.stop_reason})')
         del caught
-        wanted = {_normalize(t) for t in (self.get_parameter('topics').value or [])}
+        wanted = {_normalize(t) for t in topics}
         self._has_clock = CLOCK_TOPIC in info.topics and info.topics[CLOCK_TOPIC].message_count > 0
         self._pubs: dict[str, Any] = {}
         for name, ts in info.topics.items():

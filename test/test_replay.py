@@ -1,0 +1,220 @@
+"""capsule_replay: record -> replay -> record round trip with the real executables, rate, filter, pause.
+
+Every process runs in this file's own ROS domain (10-39, from the pid) with
+loopback discovery; waits are on the graph, on service answers and on message
+counts.  The rate tests compare wall-clock spans with wide margins (they test
+the timing feature itself).
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import NodeProcess, Probe, ros_env, wait_until
+
+DOMAIN = 10 + os.getpid() % 30
+LOG0 = 1_800_000_000_000_000_000
+
+
+def _node(name: str, module: str, params: dict, tmp: Path) -> NodeProcess:
+    args = ['--ros-args']
+    for k, v in params.items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        elif isinstance(v, (list, tuple)):
+            v = '[' + ','.join(f"'{x}'" if isinstance(x, str) else repr(x) for x in v) + ']'
+        args += ['-p', f'{k}:={v}']
+    return NodeProcess(name, args, tmp / 'logs', ros_env(DOMAIN), module=module)
+
+
+def recorder(tmp: Path, output: Path, topics: list[str]) -> NodeProcess:
+    # topics_regex, not topics: the recorder's ``topics`` cannot be set from the command line
+    # yet (declared with default [], rclpy types it as a byte array)
+    regex = '|'.join(f'^{t}$' for t in topics)
+    return _node('recorder', 'capsule_ros.nodes.recorder',
+                 {'output': str(output), 'topics_regex': regex, 'flush_period': 0.2}, tmp)
+
+
+def replay(tmp: Path, bag: Path, **params) -> NodeProcess:
+    return _node('replay', 'capsule_ros.nodes.replay', {'bag': str(bag), **params}, tmp)
+
+
+@pytest.fixture
+def probe():
+    p = Probe('replay_probe', domain_id=DOMAIN)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+@pytest.fixture
+def procs():
+    started: list[NodeProcess] = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+def _stop_ok(proc: NodeProcess) -> None:
+    code = proc.stop()
+    assert code == 0, proc.output()
+
+
+def _raw_by_topic(path: Path) -> dict[str, list[bytes]]:
+    from capsule_ros.bag import read_raw_messages
+    out: dict[str, list[bytes]] = {}
+    for m in read_raw_messages(path):
+        out.setdefault(m.topic, []).append(bytes(m.data))
+    return out
+
+
+def write_seq_bag(path: Path, n: int, dt: float, topics=('/rt/seq', '/rt/other')) -> Path:
+    """``n`` Float64 messages per topic, value = index, log times ``LOG0 + k dt``; no /clock."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+
+    from capsule_ros.bag import BagWriter, TopicInfo
+    w = BagWriter(path)
+    chans = [w.add_topic(TopicInfo(t, 'std_msgs/msg/Float64')) for t in topics]
+    for k in range(n):
+        for j, ch in enumerate(chans):
+            w.write(ch, LOG0 + int(round(k * dt * 1e9)) + j, serialize_message(Float64(data=float(k))))
+    w.close()
+    return path
+
+
+# ------------------------------------------------------------------ round trip
+def test_record_replay_record_gives_the_same_messages(tmp_path, probe, procs):
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.duration import Duration
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    topics = ['/rt/float', '/rt/joint', '/rt/wrench', '/clock']
+    first, second = tmp_path / 'first.mcap', tmp_path / 'second.mcap'
+    rec1 = recorder(tmp_path, first, topics)
+    procs.append(rec1)
+    pubs = {'/rt/float': probe.publisher('/rt/float', Float64),
+            '/rt/joint': probe.publisher('/rt/joint', JointState),
+            '/rt/wrench': probe.publisher('/rt/wrench', WrenchStamped),
+            '/clock': probe.publisher('/clock', Clock)}
+    progress = probe.collect('/capsule_recorder/progress', Clock)
+    for t in topics:
+        probe.wait_for_subscribers(t, 1, timeout=30)
+    wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 15,
+               'recorder matched')
+    n = 120
+    for k in range(n):
+        js = JointState(name=['x_c', 'v_c', f'k{k}'], position=[k * 1e-3, -1.5, float(k)])
+        js.header.stamp.sec, js.header.stamp.nanosec = k, 1000 * k
+        ws = WrenchStamped()
+        ws.header.frame_id = 'intestine' + 'x' * (k % 7)  # varying sizes
+        ws.wrench.force.x = k * 0.25
+        pubs['/rt/float'].publish(Float64(data=k / 3.0))
+        pubs['/rt/joint'].publish(js)
+        pubs['/rt/wrench'].publish(ws)
+        clk = Clock()
+        clk.clock.sec, clk.clock.nanosec = 100 + k // 10, (k % 10) * 100_000_000
+        pubs['/clock'].publish(clk)
+        time.sleep(0.005)  # ~150 Hz: messages spread in time, as a run would be
+    for p in pubs.values():
+        assert p.wait_for_all_acked(Duration(seconds=10.0))
+    last = (100 + (n - 1) // 10, ((n - 1) % 10) * 100_000_000)
+    progress.wait_for(lambda items: items and (items[-1].clock.sec, items[-1].clock.nanosec) == last,
+                      20, 'recorder progress at the last /clock')
+    _stop_ok(rec1)
+    a = _raw_by_topic(first)
+    assert {t: len(v) for t, v in a.items()} == {t: n for t in topics}
+
+    rec2 = recorder(tmp_path, second, topics)
+    procs.append(rec2)
+    seen = len(progress)
+    play = replay(tmp_path, first, min_subscribers=1)
+    procs.append(play)
+    assert play.wait(60) == 0, play.output()
+    progress.wait_for(lambda items: any((c.clock.sec, c.clock.nanosec) == last
+                                        for c in items[seen:]),
+                      20, 'second recorder progress at the last /clock')
+    _stop_ok(rec2)
+    b = _raw_by_topic(second)
+    assert {t: len(v) for t, v in b.items()} == {t: n for t in topics}
+    for t in topics:
+        assert b[t] == a[t], f'{t}: replayed bytes differ'
+    # timing: the replayed spacing follows the recording (loosely: scheduling jitter)
+    from capsule_ros.bag import read_raw_messages
+    ta = [m.log_time_ns for m in read_raw_messages(first, '/rt/float')]
+    tb = [m.log_time_ns for m in read_raw_messages(second, '/rt/float')]
+    span_a, span_b = (ta[-1] - ta[0]) * 1e-9, (tb[-1] - tb[0]) * 1e-9
+    assert 0.7 * span_a < span_b < 1.5 * span_a + 0.2, (span_a, span_b)
+
+
+# ------------------------------------------------------------------ rate and synthesized clock
+@pytest.mark.parametrize('rate', [4.0, 0.5])
+def test_rate_factor_and_clock_from_log_times(tmp_path, probe, procs, rate):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    n, dt = (101, 0.02) if rate > 1 else (21, 0.02)   # bag spans 2 s or 0.4 s
+    bag = write_seq_bag(tmp_path / 'seq.mcap', n, dt, topics=('/rt/seq',))
+    seq = probe.collect('/rt/seq', Float64, keep=lambda m: m.data)
+    clock = probe.collect('/clock', Clock, keep=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
+    play = replay(tmp_path, bag, rate=rate, min_subscribers=1)
+    procs.append(play)
+    seq.wait_count(n, timeout=60)
+    assert play.wait(30) == 0, play.output()
+    assert seq.snapshot() == [float(k) for k in range(n)]
+    expected = [LOG0 + int(round(k * dt * 1e9)) for k in range(n)]
+    assert clock.snapshot() == expected
+    span = seq.recv_times[-1] - seq.recv_times[0]
+    nominal = (n - 1) * dt / rate
+    assert 0.6 * nominal < span < 1.6 * nominal + 0.25, (span, nominal)
+
+
+# ------------------------------------------------------------------ filter, pause, resume
+def test_topic_filter_pause_and_resume(tmp_path, probe, procs):
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    n = 100
+    bag = write_seq_bag(tmp_path / 'two.mcap', n, 0.02)
+    seq = probe.collect('/rt/seq', Float64, keep=lambda m: m.data)
+    other = probe.collect('/rt/other', Float64, keep=lambda m: m.data)
+    play = replay(tmp_path, bag, topics=['rt/seq'], start_paused=True, min_subscribers=1,
+                  publish_clock=False)
+    procs.append(play)
+    probe.wait_for_publishers('/rt/seq', 1, timeout=30)
+    assert probe.node.count_publishers('/rt/other') == 0
+    assert probe.node.count_publishers('/clock') == 0
+    r = probe.call(Trigger, '/capsule_replay/pause')
+    assert r.success and r.message == 'already paused'
+    time.sleep(0.3)  # absence of messages while paused needs some time to show
+    assert len(seq) == 0
+    assert probe.call(Trigger, '/capsule_replay/resume').message == 'resumed'
+    seq.wait_count(15, timeout=30)
+    assert probe.call(Trigger, '/capsule_replay/pause').message == 'paused'
+    held = len(seq)
+    time.sleep(0.5)
+    assert len(seq) <= held + 1 < n
+    assert probe.call(Trigger, '/capsule_replay/resume').message == 'resumed'
+    seq.wait_count(n, timeout=30)
+    assert play.wait(30) == 0, play.output()
+    assert seq.snapshot() == [float(k) for k in range(n)]
+    assert len(other) == 0
+
+
+def test_bad_parameters_are_refused_by_name(tmp_path, procs):
+    notmcap = tmp_path / 'x.mcap'
+    notmcap.write_text('hello')
+    for params, word in (({'bag': str(tmp_path / 'none.mcap')}, 'parameter bag'),
+                         ({'bag': str(notmcap)}, 'not an MCAP file'),
+                         ({'bag': str(notmcap), 'rate': -1.0}, 'rate')):
+        proc = _node('replay', 'capsule_ros.nodes.replay', params, tmp_path)
+        procs.append(proc)
+        assert proc.wait(30) == 2
+        out = proc.output()
+        assert word in out and 'Traceback' not in out, out
