@@ -1,0 +1,115 @@
+"""Figures of Sec. 3.3: bifurcation diagrams (Figs. 9-10, 11b-e ...) and critical boundaries
+(Figs. 8a, 11a, 12a, 13a).  matplotlib with the Agg backend, no display needed."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .classify import FAMILY_COLOURS, family_of_label, paper_label
+from .sweep import Continuation
+
+__all__ = ['plot_bifurcation', 'plot_critical_force', 'axis_unit']
+
+#: how a dotted parameter is drawn: (factor from SI, axis label)
+_UNITS = {
+    'folds.height': (1e3, 'fold height h [mm]'),
+    'folds.half_width': (1e3, 'fold half-width w [mm]'),
+    'folds.position': (1e3, 'fold position x_b [mm]'),
+    'tissue.thickness': (1e3, 'tissue thickness H [mm]'),
+    'tissue.young_modulus': (1e-3, "Young's modulus E [kPa]"),
+    'tissue.friction': (1.0, 'friction coefficient mu [-]'),
+}
+
+
+def axis_unit(name: str) -> tuple[float, str]:
+    """Factor from SI and axis label for parameter ``name``."""
+    return _UNITS.get(name, (1.0, f'{name} [SI]'))
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: str | Path, dpi: int = 100) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    _pyplot().close(fig)
+    return path
+
+
+def _label_colours(labels: Sequence[str]) -> dict[str, str]:
+    """Irregular red; periodic classes from a qualitative map, period-1 ones blue-ish first."""
+    import matplotlib
+    cmap = matplotlib.colormaps['tab10']
+    palette = [cmap(i) for i in (0, 2, 1, 4, 5, 6, 7, 8, 9)]   # blue, green, orange, ...
+    out: dict[str, str] = {}
+    periodic = sorted({l for l in labels if l.startswith('P-')},
+                      key=lambda l: (int(l.split('-')[1]), l))
+    for i, lab in enumerate(periodic):
+        out[lab] = palette[i % len(palette)]
+    out['irregular'] = 'tab:red'
+    return out
+
+
+def plot_bifurcation(cont: Continuation, path: str | Path, title: str = '',
+                     paper_names: bool = False) -> Path:
+    """Poincare section of ``v_r`` at ``t = nT`` against ``P_d``, coloured by class (Figs. 9-10)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    steps = [s for s in cont.steps if not s.crossed]
+    colours = _label_colours([s.label for s in steps])
+    seen: set[str] = set()
+    for s in steps:
+        lab = s.label
+        shown = paper_label(lab) if paper_names else lab
+        ax.plot(np.full(s.section.shape[0], s.P_d * 1e3), s.section[:, 2], '.', ms=2.5,
+                color=colours[lab], label=shown if lab not in seen else None)
+        seen.add(lab)
+    if cont.critical is not None:
+        ax.axvline(cont.critical * 1e3, color='k', ls='--', lw=0.8,
+                   label=f'crossed at {cont.critical * 1e3:.1f} mN')
+    ax.set_xlabel('driven force $P_d$ [mN]')
+    ax.set_ylabel('$v_r$ at $t = nT$ [m/s]')
+    ax.grid(alpha=0.3)
+    if seen:
+        ax.legend(fontsize=7, markerscale=3, ncol=2, loc='best')
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Mapping],
+                        path: str | Path, title: str = '') -> Path:
+    """Critical driven force against parameter ``name``; segments coloured by the class of
+    the last motion before crossing (period-1 blue, period-2 green, irregular red)."""
+    plt = _pyplot()
+    fac, xlabel = axis_unit(name)
+    x = np.asarray(values, dtype=float) * fac
+    y = np.array([r['critical'] for r in results], dtype=float) * 1e3
+    fam = [family_of_label(r['label']) for r in results]
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.plot(x, y, color='0.8', lw=0.8, zorder=1)
+    for i in range(len(x) - 1):     # a segment takes the colour of its left end (like Fig. 8a)
+        if np.isfinite(y[i]) and np.isfinite(y[i + 1]):
+            ax.plot(x[i:i + 2], y[i:i + 2], color=FAMILY_COLOURS[fam[i]], lw=2.2, zorder=2)
+    seen: set[str] = set()
+    for xi, yi, f in zip(x, y, fam):
+        if np.isfinite(yi):
+            ax.plot(xi, yi, 'o', ms=3.5, color=FAMILY_COLOURS[f], zorder=3,
+                    label=f if f not in seen else None)
+            seen.add(f)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel('critical driven force $P_d$ [mN]')
+    ax.grid(alpha=0.3)
+    if seen:
+        ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
