@@ -45,6 +45,9 @@ ST_OK, ST_BAD_SAMPLES, ST_BAD_FORCING, ST_STEP_UNDERFLOW, ST_ZENO, ST_NONFINITE 
 # switching functions; each is written so that it "fires" when phi > 0
 # (or phi >= 0 for the inclusive ones), i.e. when the mode's condition breaks
 EV_FRONT_IN, EV_REAR_IN, EV_FRONT_OUT, EV_REAR_OUT, EV_STOP, EV_BREAK = 0, 1, 2, 3, 4, 5
+# the shell crosses a node of the map grid: F_x and gamma have a kink there (linear
+# interpolation); stepping onto it keeps the step-size control from stumbling over it
+EV_NODE = 6
 
 # Dormand-Prince 5(4) (scipy.integrate.RK45 tableau)
 _C2, _C3, _C4, _C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
@@ -105,6 +108,51 @@ def _cell(x, M):
     if i > nm1 - 1:
         i = nm1 - 1
     return i, u - i
+
+
+@njit(cache=True, error_model='numpy')
+def _cellidx(x, M):
+    """Grid cell of x: i for x in [x_i, x_i+1), -1 left of the grid, n - 1 right of it."""
+    u = (x - M[0]) / M[1]
+    if not (u >= 0.0):
+        return -1
+    if u >= M[2]:
+        return M[2]
+    return int(u)
+
+
+@njit(cache=True, error_model='numpy')
+def _t_reach(d, v, a):
+    """Smallest tau > 0 with v tau + a tau^2 / 2 = d (inf if never)."""
+    A = 0.5 * a
+    disc = v * v + 4.0 * A * d
+    if disc < 0.0:
+        return math.inf
+    sq = math.sqrt(disc)
+    q = -0.5 * (v + (sq if v >= 0.0 else -sq))   # roots q / A and -d / q
+    best = math.inf
+    if q != 0.0:
+        r = -d / q
+        if r > 0.0:
+            best = r
+    if A != 0.0:
+        r = q / A
+        if r > 0.0 and r < best:
+            best = r
+    return best
+
+
+@njit(cache=True, error_model='numpy')
+def _node_time(y, k1, cell, M):
+    """Predicted time until x_c reaches a node bounding its cell, slightly overshot."""
+    v = y[3]
+    a = k1[3]
+    tau = math.inf
+    if cell <= M[2] - 1:     # right boundary x_(cell+1)
+        tau = _t_reach(M[0] + (cell + 1) * M[1] - y[2], v, a)
+    if cell >= 0:            # left boundary x_cell
+        tau = min(tau, _t_reach(M[0] + cell * M[1] - y[2], v, a))
+    return 1.01 * tau
 
 
 @njit(cache=True, error_model='numpy')
@@ -171,10 +219,12 @@ def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
 
 
 @njit(cache=True, error_model='numpy')
-def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M):
+def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg):
     """Switching function j at state y (fires when > 0, or >= 0 for the inclusive ones)."""
     if j == EV_STOP:
         return -s * y[3]
+    if j == EV_NODE:
+        return node_sg * (y[2] - node_x)
     if stuck:
         cg = cg_st
     else:
@@ -386,6 +436,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
 
     # mode from the state (eqs. 29, 30)
     zone = classify_zone(y[0], map_cosg(y[2], M), P)
+    cell = _cellidx(y[2], M)
     stuck, s = _friction_mode(y, zone, P, M)
     was_stuck = io[IO_STUCK] != 0.0
     if stuck and not was_stuck:
@@ -453,10 +504,17 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                 continue
             break
 
+        tau_node = math.inf
+        if not stuck:
+            tau_node = _node_time(y, k1, cell, M)
         # --- one Dormand-Prince step, repeated until accepted ---------------------
         while True:
             hh = h
             truncated = False
+            if not stuck and tau_node < hh:
+                # land just past the next map node (a kink of F_x and gamma)
+                hh = tau_node
+                truncated = True
             if t + hh >= t_stop:
                 hh = t_stop - t
                 t_new = t_stop
@@ -496,8 +554,11 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         q0 = q1 = q2 = q3 = (0.0, 0.0, 0.0, 0.0)
         j_best = -1
         t_best = t_new
+        node_x = 0.0
+        node_sg = 0.0
+        best_sg = 0.0
         y_best = ynew
-        for j in range(6):
+        for j in range(7):
             if j == EV_FRONT_IN or j == EV_REAR_IN:
                 if zone != 0:
                     continue
@@ -510,9 +571,21 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
             elif j == EV_STOP:
                 if stuck or mug <= 0.0:
                     continue
+            elif j == EV_NODE:
+                if stuck:
+                    continue
+                c_new = _cellidx(ynew[2], M)
+                if c_new == cell:
+                    continue
+                if c_new > cell:
+                    node_sg = 1.0
+                    node_x = M[0] + (cell + 1) * M[1]
+                else:
+                    node_sg = -1.0
+                    node_x = M[0] + cell * M[1]
             elif not stuck:
                 continue
-            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M)
+            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
             if not _fires(j, fb):
                 continue
             if not have_q:
@@ -523,7 +596,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                 have_q = True
             # bracket [ta, tb]: phi does not fire at ta, fires at tb
             ta = t
-            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M), 0.0)
+            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg), 0.0)
             tb = t_new
             yb = ynew
             side = 0
@@ -538,7 +611,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                     if not (tm > ta and tm < tb):
                         tm = 0.5 * (ta + tb)
                 ym = _dense(t, hh, y, q0, q1, q2, q3, tm)
-                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M)
+                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
                 if _fires(j, fm):
                     tb = tm
                     fb = fm
@@ -553,6 +626,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                         fb *= 0.5
                     side = -1
             if j_best < 0 or tb < t_best:
+                best_sg = node_sg
                 j_best = j
                 t_best = tb
                 y_best = yb
@@ -595,7 +669,9 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         y = y_best
         if stuck:
             y = (y[0], y[1], y[2], 0.0)
-        if j_best == EV_FRONT_IN:
+        if j_best == EV_NODE:
+            cell += 1 if best_sg > 0.0 else -1   # tracked, not recomputed: rounding at the node
+        elif j_best == EV_FRONT_IN:
             zone = 1
             ev, nev = _record(ev, nev, t, K_FRONT_START, y)
         elif j_best == EV_REAR_IN:
