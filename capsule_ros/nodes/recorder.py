@@ -20,9 +20,11 @@ Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split``.
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import struct
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +94,7 @@ class Recorder(Node):
         self._last_clock_ns = -1
         self._progress_sent: bytes | None = None
         self._progress_last_pub = 0
+        self._drain = int(os.environ.get('CAPSULE_RECORDER_DRAIN', '1000'))
         own = self.get_fully_qualified_name().rstrip('/') + '/'
         self._own_prefix = own
 
@@ -117,12 +120,29 @@ class Recorder(Node):
         self._discovery_timer = self.create_timer(self._discovery_period, self._discover)
         self._flush_timer = self.create_timer(self._flush_period, self._flush)
         self._progress_timer = None
-        if self._progress_period_ns > 0:
-            self._progress_timer = self.create_timer(self._progress_period_ns * 1e-9,
-                                                     self._progress_tick)
+        # the writer is used by the poll thread and by the executor's callbacks
+        self._lock = threading.RLock()
+        self._pollers: dict[str, tuple[Any, Any, Callable[[bytes, dict], None]]] = {}
+        self._poll_list: tuple = ()
+        self._stop = threading.Event()
+        self._sub_node: Node | None = None
+        if self._poll_period > 0:
+            # Subscriptions live on a node no executor knows: nothing wakes up per message,
+            # the poll timer takes everything queued (one wait-set round trip per poll).
+            self._sub_node = Node(f'{self.get_name()}_subscriptions',
+                                  namespace=self.get_namespace(), context=self.context,
+                                  use_global_arguments=False, enable_rosout=False,
+                                  start_parameter_services=False)
+            self._poll_thread = threading.Thread(target=self._poll_loop, name='recorder_poll',
+                                                 daemon=True)
+        else:  # event mode: a late progress publication needs a timer
+            self._progress_timer = self.create_timer(
+                max(self._progress_period_ns * 1e-9, 0.01), self._progress_tick)
         self.get_logger().info(f'recording to {self._writer.path}'
                                + (' (split files)' if self._split_mode() else ''))
         self._discover()
+        if self._sub_node is not None:
+            self._poll_thread.start()
 
     # -- parameters ------------------------------------------------------------------------
     def _declare(self, name: str, default: Any, description: str,
@@ -176,6 +196,10 @@ class Recorder(Node):
         self._declare('queue_depth', 1000, 'subscription history depth (keep last)',
                       integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
                       read_only=True)
+        self._declare('poll_period', 0.001, 'seconds between polls of the subscriptions (all queued '
+                      'messages are taken per poll); 0 = a callback per message',
+                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)],
+                      read_only=True)
         self._declare('progress_period', 0.002, 'max rate of ~/progress in wall seconds '
                       '(0 = every /clock message)',
                       floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
@@ -194,6 +218,7 @@ class Recorder(Node):
         self._discovery_period = float(gp('discovery_period').value)
         self._queue_depth = int(gp('queue_depth').value)
         self._progress_period_ns = int(float(gp('progress_period').value) * 1e9)
+        self._poll_period = float(gp('poll_period').value)
 
     def _resolve(self, topic: str) -> str:
         try:
@@ -222,7 +247,8 @@ class Recorder(Node):
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         self._read_parameters()
-        self._writer.set_limits(self._max_bag_size, int(self._max_bag_duration * 1e9))
+        with self._lock:
+            self._writer.set_limits(self._max_bag_size, int(self._max_bag_duration * 1e9))
         if any(p.name in ('topics', 'topics_regex', 'exclude_regex', 'include_hidden')
                for p in params):
             for name in [n for n, t in self._topics.items()
@@ -280,7 +306,8 @@ class Recorder(Node):
                              offered_qos_profiles=qos_profiles_yaml(i.qos_profile for i in infos),
                              type_hash=str(infos[0].topic_type_hash))
             try:
-                channel_id = self._writer.add_topic(info)
+                with self._lock:
+                    channel_id = self._writer.add_topic(info)
             except MessageDefinitionError as exc:
                 self._fail(name, f'no message definition ({exc})')
                 return
@@ -292,8 +319,18 @@ class Recorder(Node):
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                         else DurabilityPolicy.VOLATILE))
-        callback = self._make_callback(topic.channel_id, name == CLOCK_TOPIC)
-        topic.subscription = self.create_subscription(msg_type, name, callback, qos, raw=True)
+        holder: list = []
+        write = self._make_writer(topic.channel_id, name == CLOCK_TOPIC)
+        if self._sub_node is not None:
+            topic.subscription = self._sub_node.create_subscription(
+                msg_type, name, _never_called, qos, raw=True)
+            with self._lock:
+                self._pollers[name] = (topic.subscription.handle, msg_type, write)
+                self._poll_list = tuple(self._pollers.values())
+        else:
+            callback = self._make_callback(write, msg_type, holder)
+            topic.subscription = self.create_subscription(msg_type, name, callback, qos, raw=True)
+            holder.append(topic.subscription)
         self.get_logger().info(f'recording {name} [{type_name}] '
                                f'({"reliable" if reliable else "best effort"}'
                                f'{", transient local" if latched else ""})')
@@ -301,7 +338,10 @@ class Recorder(Node):
     def _unsubscribe(self, name: str) -> None:
         topic = self._topics[name]
         if topic.subscription is not None:
-            self.destroy_subscription(topic.subscription)
+            with self._lock:
+                self._pollers.pop(name, None)
+                self._poll_list = tuple(self._pollers.values())
+                (self._sub_node or self).destroy_subscription(topic.subscription)
             topic.subscription = None
             self.get_logger().info(f'stopped recording {name} (no longer selected)')
 
@@ -309,13 +349,14 @@ class Recorder(Node):
         self._failed[name] = why
         self.get_logger().warning(f'topic {name}: cannot record it: {why}')
 
-    def _make_callback(self, channel_id: int, is_clock: bool) -> Callable[[bytes, dict], None]:
+    def _make_writer(self, channel_id: int, is_clock: bool) -> Callable[[bytes, dict], None]:
+        """What happens to one received message of a topic: count, progress, write."""
         writer = self._writer
 
-        def on_message(data: bytes, info: dict) -> None:
+        def write(data: bytes, info: dict) -> None:
             self._received += 1
             if is_clock:
-                self._on_clock(data)
+                self._last_clock = data
             if self._paused:
                 self._dropped_paused += 1
                 return
@@ -329,18 +370,74 @@ class Recorder(Node):
                 return
             self._written += 1
 
+        return write
+
+    def _poll(self) -> None:
+        """Take and write everything queued on every subscription (poll mode)."""
+        limit = self._drain
+        with self._lock:
+            for handle, msg_type, write in self._poll_list:
+                with handle:
+                    take = handle.take_message
+                    for _ in range(limit):
+                        got = take(msg_type, True)
+                        if got is None:
+                            break
+                        write(got[0], got[1])
+            self._progress_tick()
+
+    def _poll_loop(self) -> None:
+        """Poll thread: one poll every ``poll_period`` s until close (or ROS shutdown)."""
+        period = self._poll_period
+        sleep, clock = time.sleep, time.monotonic
+        while not self._stop.is_set():
+            start = clock()
+            try:
+                self._poll()
+            except Exception as exc:  # context shut down, subscription destroyed
+                if self._stop.is_set() or not self.context.ok():
+                    break
+                self.get_logger().error(f'poll failed: {exc}')
+            rest = period - (clock() - start)
+            if rest > 0:
+                sleep(rest)
+
+    def _make_callback(self, write: Callable[[bytes, dict], None], msg_type: Any,
+                       holder: list) -> Callable[[bytes, dict], None]:
+        """Event mode: write the message, then drain what else is queued.
+
+        Draining with ``take_message`` in a loop skips the executor's wait-set
+        round trip per message, which is what limits an rclpy subscriber.
+        """
+        drain = self._drain
+        tick = self._progress_tick
+
+        def on_message(data: bytes, info: dict) -> None:
+            write(data, info)
+            sub = holder[0] if holder else None
+            if drain and sub is not None:
+                try:
+                    with sub.handle:
+                        take = sub.handle.take_message
+                        for _ in range(drain):
+                            got = take(msg_type, True)
+                            if got is None:
+                                break
+                            write(got[0], got[1])
+                except Exception:  # subscription destroyed meanwhile
+                    pass
+            tick()
+
         return on_message
 
     # -- progress (back-pressure) ----------------------------------------------------------
-    def _on_clock(self, data: bytes) -> None:
-        self._last_clock = data
-        now = time.monotonic_ns()
-        if now - self._progress_last_pub >= self._progress_period_ns:
-            self._publish_progress(now)
-
     def _progress_tick(self) -> None:
-        if self._last_clock is not None and self._last_clock is not self._progress_sent:
-            self._publish_progress(time.monotonic_ns())
+        """Publish the latest /clock if it changed and the last publication is old enough."""
+        data = self._last_clock
+        if data is not None and data is not self._progress_sent:
+            now = time.monotonic_ns()
+            if now - self._progress_last_pub >= self._progress_period_ns:
+                self._publish_progress(now)
 
     def _publish_progress(self, now: int) -> None:
         data = self._last_clock
@@ -362,8 +459,9 @@ class Recorder(Node):
         response.success = True
         response.message = 'already paused' if self._paused else 'paused'
         if not self._paused:
-            self._paused = True
-            self._writer.flush()
+            with self._lock:
+                self._paused = True
+                self._writer.flush()
             self.get_logger().info('paused: messages are received but not written')
         return response
 
@@ -382,7 +480,8 @@ class Recorder(Node):
                                 'max_bag_size or max_bag_duration > 0')
             return response
         try:
-            response.message = str(self._writer.split())
+            with self._lock:
+                response.message = str(self._writer.split())
             response.success = True
         except Exception as exc:
             response.success, response.message = False, f'split failed: {exc}'
@@ -395,7 +494,8 @@ class Recorder(Node):
     def _flush(self) -> None:
         if not self._closed:
             try:
-                self._writer.flush()
+                with self._lock:
+                    self._writer.flush()
             except Exception as exc:
                 self.get_logger().error(f'flush failed: {exc}')
 
@@ -413,15 +513,33 @@ class Recorder(Node):
         """Finish the file(s) (last chunk, metadata, summary, footer) and log the counts."""
         if self._closed:
             return
+        self._stop.set()
+        if self._sub_node is not None:
+            if self._poll_thread.is_alive():
+                self._poll_thread.join(timeout=5.0)
+            try:
+                self._poll()  # what is still queued
+            except Exception:
+                pass
         self._closed = True
+        if self._sub_node is not None:
+            try:
+                self._sub_node.destroy_node()
+            except Exception:
+                pass
         try:
-            self._writer.close()
+            with self._lock:
+                self._writer.close()
         finally:
             files = ', '.join(str(p) for p in self._writer.paths)
             print(f'[capsule_recorder] received {self._received} messages, wrote '
                   f'{self._written} (dropped while paused {self._dropped_paused}, write errors '
                   f'{self._write_errors}) on {len(self._topics)} topics to {files}',
                   file=sys.stderr, flush=True)
+
+
+def _never_called(msg: Any) -> None:  # pragma: no cover - poll mode takes messages itself
+    pass
 
 
 def _compile(pattern: str) -> re.Pattern | None:
@@ -449,8 +567,21 @@ def _check_topic_list(value: Any) -> str | None:
     return None
 
 
+def _executor_factory() -> Callable[[], Any] | None:
+    """Executor for the recorder (``CAPSULE_RECORDER_EXECUTOR``: single, multi; for benchmarks).
+
+    rclpy's experimental EventsExecutor is not offered: with these wheels it
+    spins at full CPU and ignores shutdown.
+    """
+    kind = os.environ.get('CAPSULE_RECORDER_EXECUTOR', 'single')
+    if kind == 'multi':
+        from rclpy.executors import MultiThreadedExecutor
+        return lambda: MultiThreadedExecutor(num_threads=2)
+    return None
+
+
 def main(args: list[str] | None = None) -> int:
-    return run_node(Recorder, args)
+    return run_node(Recorder, args, executor_factory=_executor_factory())
 
 
 if __name__ == '__main__':
