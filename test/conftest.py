@@ -148,6 +148,12 @@ def start_node(name: str, args: Sequence[str] = (), *, log_dir: Path, params_fil
     return NodeProcess(name, full, log_dir, env or ros_env(), module=module)
 
 
+def stamp_ns(msg: Any) -> int:
+    """header.stamp (or clock) of a message in integer nanoseconds."""
+    st = msg.clock if hasattr(msg, 'clock') else msg.header.stamp
+    return st.sec * 1_000_000_000 + st.nanosec
+
+
 def _param_text(value: Any) -> str:
     if isinstance(value, bool):
         return 'true' if value else 'false'
@@ -196,8 +202,32 @@ class Probe:
 
     # --- topics ------------------------------------------------------------------
     def collect(self, topic: str, msg_type: Any, qos: Any = 10, keep: Callable[[Any], Any] | None = None,
-                raw: bool = False) -> 'Collector':
-        return Collector(self, topic, msg_type, qos, keep, raw)
+                raw: bool = False, stamp: Callable[[Any], int] | None = None) -> 'Collector':
+        """Subscribe and keep ``keep(msg)``; ``stamp(msg)`` (ns) feeds :meth:`backpressure`."""
+        col = Collector(self, topic, msg_type, qos, keep, raw, stamp)
+        return col
+
+    def backpressure(self, collectors: Sequence['Collector']) -> None:
+        """Act as a recorder for the simulator's back-pressure: publish ``capsule_recorder/progress``
+        = the oldest of the latest stamps the ``collectors`` have received, so a simulator running
+        as fast as possible never overruns this probe's keep-last-10 queues."""
+        from rosgraph_msgs.msg import Clock
+        pub = self.node.create_publisher(Clock, 'capsule_recorder/progress', 10)
+        watched = list(collectors)
+        state = {'sent': -1}
+        lock = threading.Lock()
+
+        def on_progress() -> None:
+            with lock:
+                latest = min(c.latest_ns for c in watched)
+                if latest != state['sent']:
+                    state['sent'] = latest
+                    msg = Clock()
+                    msg.clock.sec, msg.clock.nanosec = divmod(latest, 1_000_000_000)
+                    pub.publish(msg)
+
+        for c in watched:
+            c.on_stamp = on_progress
 
     def publisher(self, topic: str, msg_type: Any, qos: Any = 10):
         return self.node.create_publisher(msg_type, topic, qos)
@@ -247,8 +277,11 @@ class Collector:
     """Messages of one topic, appended by the probe's executor thread."""
 
     def __init__(self, probe: Probe, topic: str, msg_type: Any, qos: Any, keep: Callable[[Any], Any] | None,
-                 raw: bool) -> None:
+                 raw: bool, stamp: Callable[[Any], int] | None = None) -> None:
         self.probe = probe
+        self._stamp = stamp
+        self.latest_ns = -1
+        self.on_stamp: Callable[[], None] | None = None
         self.topic = topic
         self.items: list[Any] = []
         self.recv_times: list[float] = []
@@ -262,6 +295,10 @@ class Collector:
         with self._lock:
             self.items.append(item)
             self.recv_times.append(now)
+            if self._stamp is not None:
+                self.latest_ns = self._stamp(msg)   # the latest received (goes back after a reset)
+        if self.on_stamp is not None:
+            self.on_stamp()
 
     def __len__(self) -> int:
         with self._lock:

@@ -28,6 +28,10 @@ CHUNK_TICKS = 10
 #: names of the values in ``capsule/state`` (sensor_msgs/JointState ``name`` / ``position``)
 STATE_NAMES = ('x_c', 'v_c', 'x_m', 'v_m', 'x_r', 'v_r', 'F_e', 'F_i', 'F_x', 'F_y', 'M', 'F_f',
                'F_resist', 'delta_max', 'gamma', 'stuck', 'late_forces')
+#: ``velocity`` of ``capsule/state``: the time derivative of these quantities (0 for the others;
+#: the sequence is filled because rosbags cannot read a JointState with an empty sequence)
+DERIVATIVES = {'x_c': 'v_c', 'v_c': 'a_c', 'x_m': 'v_m', 'v_m': 'a_m', 'x_r': 'v_r', 'v_r': 'a_r'}
+DERIV_INDEX = tuple(STATE_NAMES.index(k) for k in STATE_NAMES if k in DERIVATIVES)
 #: placeholder penetration of the flat map used when no contact-model map is available [m]
 FLAT_DELTA0 = 2.3e-5
 
@@ -255,7 +259,7 @@ class SimCore:
     def _make_chunk(self, ticks: np.ndarray, ks: np.ndarray, samples: np.ndarray,
                     schedule: ForceSchedule, events: np.ndarray) -> Chunk:
         n = len(ticks)
-        values = np.empty((n, len(STATE_NAMES)))
+        values = np.empty((n, len(STATE_NAMES) + len(DERIV_INDEX)))
         pose = np.empty((n, 4))
         if n:
             f_e = schedule.values_at(ticks)
@@ -265,8 +269,12 @@ class SimCore:
             cols = {'x_c': x_c, 'v_c': samples[:, 4], 'x_m': samples[:, 1], 'v_m': samples[:, 2],
                     'F_e': f_e, 'F_resist': d['F_x'] + d['F_f'],
                     'stuck': d['stuck'].astype(np.float64), 'late_forces': float(schedule.late_count)}
+            cols['a_r'] = d['a_m'] - d['a_c']
             for j, name in enumerate(STATE_NAMES):
                 values[:, j] = cols[name] if name in cols else d[name]
+            for j, k in enumerate(DERIV_INDEX):   # time derivatives, appended after the values
+                name = DERIVATIVES[STATE_NAMES[k]]
+                values[:, len(STATE_NAMES) + j] = cols[name] if name in cols else d[name]
             R, L = self.params.R, self.params.L
             pose[:, 0] = x_c - L * np.cos(gamma) / 2.0                        # eq. (13): centre of mass
             pose[:, 1] = R - d['delta_max'] + L * np.sin(gamma) / 2.0         # eq. (13)
@@ -288,5 +296,5 @@ def event_name(kind: int) -> str:
         return f'kind_{int(kind)}'
 
 
-__all__ = ['ForceSchedule', 'SimCore', 'Chunk', 'TickGrid', 'STATE_NAMES', 'CHUNK_TICKS', 'load_map',
+__all__ = ['ForceSchedule', 'SimCore', 'Chunk', 'TickGrid', 'STATE_NAMES', 'DERIVATIVES', 'DERIV_INDEX', 'CHUNK_TICKS', 'load_map',
            'event_name', 'NS']

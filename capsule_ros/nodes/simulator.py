@@ -46,7 +46,7 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from ..model.dynamics import EventKind  # noqa: E402
 from ..model.params import FOLD_KEYS, PARAMETER_SPECS, TABLE1, CapsuleParams, ParameterError  # noqa: E402
 from ._rawmsg import RawTemplate  # noqa: E402
-from ._simcore import NS, STATE_NAMES, Chunk, ForceSchedule, SimCore, event_name, load_map  # noqa: E402
+from ._simcore import DERIV_INDEX, NS, STATE_NAMES, Chunk, ForceSchedule, SimCore, event_name, load_map  # noqa: E402
 
 __all__ = ['Simulator', 'main', 'STATE_NAMES']
 
@@ -159,7 +159,10 @@ class Simulator(Node):
         js.header.frame_id = 'intestine'
         js.name = list(STATE_NAMES)
         js.position = [0.0] * len(STATE_NAMES)
-        self.t_state = RawTemplate(js, stamp + [(f'position[{k}]', 'd') for k in range(len(STATE_NAMES))])
+        js.velocity = [0.0] * len(STATE_NAMES)
+        js.effort = [0.0] * len(STATE_NAMES)
+        self.t_state = RawTemplate(js, stamp + [(f'position[{k}]', 'd') for k in range(len(STATE_NAMES))]
+                                   + [(f'velocity[{k}]', 'd') for k in DERIV_INDEX])
         self._pending_events: deque = deque()
 
     def _on_force(self, msg: WrenchStamped) -> None:
@@ -186,12 +189,16 @@ class Simulator(Node):
             if ns != self._progress_ns:
                 self._progress_ns = ns
                 self._progress_seen = time.monotonic()
+            if not self._progress_pub:
+                self._progress_seen = time.monotonic()
             self._progress_pub = True
             self._cv.notify_all()
 
     def _poll_graph(self) -> None:
         present = self.count_publishers('capsule_recorder/progress') > 0
         with self._cv:
+            if present and not self._progress_pub:
+                self._progress_seen = time.monotonic()   # a new recorder: give it time to report
             self._progress_pub = present
             self._cv.notify_all()
 
@@ -352,6 +359,7 @@ class Simulator(Node):
             while not self._stop and not self._recorder_ready():
                 self._wait(0.05)
             self.get_logger().info('recorder is up')
+        self._progress_seen = time.monotonic()
         while not self._stop:
             # --- requests from the services / parameters ---------------------------
             with self._cv:
@@ -360,6 +368,7 @@ class Simulator(Node):
                     self.schedule.reset(0 if self.sync else None)
                     self._pending_events.clear()
                     self._progress_ns = -1
+                    self._progress_seen = time.monotonic()
                     chunk = None
                     need_initial = True
                     self._reset_req = False
@@ -467,7 +476,7 @@ class Simulator(Node):
         if self._progress_ns >= t_ns - self.lead * period_ns:
             return True
         # a recorder that stopped reporting (e.g. not recording /clock) must not stall us
-        if self._progress_ns >= 0 and time.monotonic() - self._progress_seen > 2.0:
+        if time.monotonic() - self._progress_seen > 2.0:
             return True
         return False
 

@@ -1,0 +1,200 @@
+"""ROS-free parts of the nodes: the coil driver's wave schedule, the simulator's force
+schedule, tick grid, chunked integration and the serialized-message templates."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from capsule_ros.model.dynamics import Dynamics, forcing_from_excitation
+from capsule_ros.model.params import CapsuleParams, Excitation, ParameterError
+from capsule_ros.model.resistance import ResistanceMap
+from capsule_ros.nodes._simcore import (CHUNK_TICKS, NS, STATE_NAMES, ForceSchedule, SimCore, TickGrid)
+from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
+
+
+def drain(ws: WaveSchedule, until_ns: int) -> list[tuple[int, float]]:
+    """All messages with stamps <= until_ns, pretending the simulator follows each horizon."""
+    out: list[tuple[int, float]] = []
+    now = 0
+    while True:
+        msgs = ws.extend(now, 100_000_000, 8)
+        out += msgs
+        if not out or out[-1][0] > until_ns:
+            break
+        now = out[-1][0]     # a simulator blocked at the horizon
+    return [m for m in out if m[0] <= until_ns]
+
+
+# --- coil driver ---------------------------------------------------------------------------
+def test_wave_matches_eq28_between_edges():
+    ex = Excitation(0.03, 20.0, 0.3)
+    msgs = drain(WaveSchedule(Wave(0.03, 20.0, 0.3)), 2 * NS)
+    times = np.array([t for t, _ in msgs])
+    assert np.all(np.diff(times) > 0), 'stamps strictly increasing'
+    # value in effect at many instants equals eq. (28) evaluated independently
+    for t in np.linspace(0.0, 1.99, 997):
+        i = np.searchsorted(times, round(t * NS), side='right') - 1
+        assert msgs[i][1] == ex.force(t), t
+
+
+def test_wave_change_applies_at_next_period_start():
+    ws = WaveSchedule(Wave(0.02, 10.0, 0.5))
+    first = ws.extend(0, 150_000_000, 8)          # published: [0, 0.05, 0.1, 0.15]
+    assert [t for t, _ in first] == [0, 50_000_000, 100_000_000, 150_000_000]
+    ws.request(Wave(0.04, 20.0, 0.25))
+    later = ws.extend(100_000_000, 150_000_000, 8)
+    # 0.15 s was the start of the old wave's 2nd period (already published, kept); the new wave
+    # begins with the first period start not yet published: 0.2 s
+    assert later[0] == (200_000_000, 0.04)
+    assert later[1] == (200_000_000 + 12_500_000, 0.0)
+    assert later[2] == (250_000_000, 0.04)
+
+
+def test_wave_limits_messages_ahead_and_keeps_one_ahead():
+    ws = WaveSchedule(Wave(0.01, MAX_FREQUENCY, 0.5))
+    msgs = ws.extend(0, NS, 5) + ws.extend(0, NS, 5)
+    assert sum(1 for t, _ in msgs if t > 0) == 5   # at most 5 stamped later than now
+    assert ws.extend(0, NS, 5) == []               # nothing new until time moves
+    assert len(ws.extend(1_000_000, NS, 5)) == 2   # two were passed: two more
+    slow = WaveSchedule(Wave(0.01, 0.5, 0.5))      # edges 1 s apart, lookahead 0.1 s
+    msgs = slow.extend(0, 100_000_000, 8)
+    assert [t for t, _ in msgs] == [0, NS]         # the future edge is sent so a simulator can go on
+
+
+def test_wave_hold_when_disabled_and_restart():
+    ws = WaveSchedule(Wave(0.03, 20.0, 0.5, on=False), hold_interval_ns=50_000_000)
+    msgs = ws.extend(0, 120_000_000, 8)
+    assert [v for _, v in msgs] == [0.0, 0.0, 0.0]
+    assert [t for t, _ in msgs] == [0, 50_000_000, 100_000_000]
+    ws.request(Wave(0.03, 20.0, 0.5))
+    ws.restart(0)                                   # e.g. the simulator was reset
+    assert ws.extend(0, 30_000_000, 8) == [(0, 0.03), (25_000_000, 0.0)]
+
+
+@pytest.mark.parametrize('name,value', [
+    ('amplitude', -0.001), ('amplitude', math.nan), ('amplitude', math.inf), ('amplitude', 11.0),
+    ('frequency', 0.0), ('frequency', -5.0), ('frequency', math.inf), ('frequency', MAX_FREQUENCY * 2),
+    ('duty_cycle', 0.0), ('duty_cycle', 1.0), ('duty_cycle', math.nan), ('duty_cycle', 'x'),
+])
+def test_check_value_refuses(name, value):
+    with pytest.raises(ParameterError) as err:
+        check_value(name, value)
+    assert name in str(err.value)
+
+
+# --- simulator core ------------------------------------------------------------------------
+def test_force_schedule_late_epoch_and_same_stamp():
+    s = ForceSchedule()
+    s.reset(epoch_ns=0)
+    assert s.receive(5, 1.0, 0) == 'ignored'        # not the epoch start: from before a reset
+    assert s.receive(0, 0.5, 0) == 'ok'
+    assert s.receive(10, 1.0, 0) == 'ok'
+    assert s.receive(10, 2.0, 0) == 'ok'            # same stamp: the latest wins
+    assert s.value_at(9) == 0.5 and s.value_at(10) == 2.0
+    assert s.horizon_ns == 10
+    assert s.receive(3, 7.0, 20) == 'late'          # in the past: applied at once (at t = 20)
+    assert s.late_count == 1 and s.value_at(20) == 7.0 and s.value_at(19) == 2.0
+
+
+def test_tick_grid_first_after_and_rebase():
+    g = TickGrid(1000.0)
+    assert g.t(3) == 3_000_000
+    assert g.first_after(2_999_999) == 3 and g.first_after(3_000_000) == 4
+    g.rebase(10, 300.0)
+    assert g.t(10) == 10_000_000 and g.t(13) == 20_000_000
+    assert g.first_after(10_000_000) == 11
+
+
+def _core(rate: float = 1000.0) -> SimCore:
+    p = CapsuleParams()
+    return SimCore(p, 'G', ResistanceMap.flat_map(p.G, 2.3e-5), 0.0, rate)
+
+
+def _schedule(ex: Excitation, t_end: float) -> ForceSchedule:
+    s = ForceSchedule()
+    for t, f in forcing_from_excitation(ex, 0.0, t_end):
+        s.receive(round(t * NS), float(f), 0)
+    return s
+
+
+def _run(core: SimCore, sched: ForceSchedule, end_ns: int) -> np.ndarray:
+    rows = [core.initial_chunk(sched).values]
+    while True:
+        b = core.next_boundary(sched, True, end_ns)
+        if b is None:
+            break
+        rows.append(core.advance(sched, b).values)
+    return np.concatenate(rows)
+
+
+def test_chunks_end_on_grid_and_edges_and_respect_horizon():
+    core = _core()
+    sched = ForceSchedule()
+    sched.receive(0, 0.02, 0)
+    sched.receive(25_000_000, 0.0, 0)
+    core.initial_chunk(sched)
+    ends = []
+    while (b := core.next_boundary(sched, True, None)) is not None:
+        ends.append(b)
+        core.advance(sched, b)
+    assert ends == [10_000_000, 20_000_000, 25_000_000]   # grid, grid, edge; then the horizon stops it
+
+
+def test_simcore_matches_one_shot_integration_and_is_deterministic():
+    ex = Excitation(0.025, 20.0, 0.5)
+    a = _run(_core(), _schedule(ex, 0.5), round(0.5 * NS))
+    b = _run(_core(), _schedule(ex, 0.5), round(0.5 * NS))
+    assert a.shape == (501, a.shape[1])
+    assert np.array_equal(a, b)
+    # independent reference: a single advance over the whole run (different step sequence)
+    p = CapsuleParams()
+    dyn = Dynamics(p, ResistanceMap.flat_map(p.G, 2.3e-5))
+    ts = np.arange(501) / 1000.0
+    ref = dyn.advance(dyn.initial_state(0.0), 0.5, forcing_from_excitation(ex, 0.0, 0.5), ts).samples
+    i = STATE_NAMES.index('x_c')
+    assert np.allclose(a[:, i], ref[:, 3], rtol=0, atol=1e-7)
+    assert np.allclose(a[:, STATE_NAMES.index('v_m')], ref[:, 2], rtol=0, atol=1e-5)
+
+
+def test_pose_is_centre_of_mass_eq13():
+    core = _core()
+    p = core.params
+    ch = core.initial_chunk(ForceSchedule())
+    row = ch.values[0]
+    g, dm = row[STATE_NAMES.index('gamma')], row[STATE_NAMES.index('delta_max')]
+    assert ch.pose[0, 0] == pytest.approx(row[0] - p.L * math.cos(g) / 2)
+    assert ch.pose[0, 1] == pytest.approx(p.R - dm + p.L * math.sin(g) / 2)
+    assert ch.pose[0, 2] ** 2 + ch.pose[0, 3] ** 2 == pytest.approx(1.0)
+
+
+# --- serialized templates ------------------------------------------------------------------
+def test_raw_templates_round_trip():
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from capsule_ros.nodes._rawmsg import RawTemplate
+
+    pose = PoseStamped()
+    pose.header.frame_id = 'intestine'
+    t = RawTemplate(pose, [('header.stamp.sec', 'i'), ('header.stamp.nanosec', 'I'),
+                           ('pose.position.x', 'd'), ('pose.orientation.w', 'd')])
+    m = deserialize_message(t.pack(7, 999_999_999, -1.5, 0.25), PoseStamped)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (7, 999_999_999)
+    assert m.pose.position.x == -1.5 and m.pose.orientation.w == 0.25 and m.header.frame_id == 'intestine'
+    js = JointState()
+    js.name = ['a', 'bb', 'ccc']
+    js.position = [0.0] * 3
+    js.velocity = [0.0] * 3
+    t = RawTemplate(js, [('position[0]', 'd'), ('position[2]', 'd'), ('velocity[1]', 'd')])
+    m = deserialize_message(t.pack(1.0, 3.0, 5.0), JointState)
+    assert list(m.position) == [1.0, 0.0, 3.0] and list(m.velocity) == [0.0, 5.0, 0.0]
+    w = WrenchStamped()
+    t = RawTemplate(w, [('wrench.torque.y', 'd')])
+    assert deserialize_message(t.pack(-2.0), WrenchStamped).wrench.torque.y == -2.0
+
+
+def test_chunk_grid_constant():
+    assert CHUNK_TICKS >= 1
