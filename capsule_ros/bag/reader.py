@@ -25,7 +25,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from .qos import parse_qos_profiles_yaml
 
 __all__ = ['NotMcapError', 'TruncatedBagWarning', 'BagMessage', 'RawBagMessage', 'TopicSummary',
-           'BagSummary', 'read_messages', 'read_raw_messages', 'summary', 'MCAP_MAGIC']
+           'BagSummary', 'read_messages', 'read_raw_messages', 'recover', 'summary', 'MCAP_MAGIC']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -297,3 +297,39 @@ def summary(path: str | os.PathLike) -> BagSummary:
             out.rosbag2 = None
     out.chunk_count = scan.chunk_count
     return out
+
+
+def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
+    """Copy the readable part of a crashed (unfinished) MCAP into a complete new file ``dst``.
+
+    Schemas, channels (with their metadata) and messages are copied as they
+    are; the result has a summary, footer and rosbag2 metadata record, so tools
+    that need them (rosbags, ``ros2 bag``) can open it.  Returns the number of
+    messages copied; ``dst`` is never overwritten.
+    """
+    from .writer import BagWriter, TopicInfo
+
+    scan = _Scan(Path(src))
+    writer = BagWriter(dst)
+    channel_map: dict[int, int] = {}
+    count = 0
+    try:
+        for record in scan.records():
+            if type(record) is not Message:
+                continue
+            cid = channel_map.get(record.channel_id)
+            if cid is None:
+                channel = scan.channels[record.channel_id]
+                schema = scan.schemas.get(channel.schema_id)
+                cid = writer.add_topic_with_schema(
+                    TopicInfo(channel.topic, schema.name if schema else '',
+                              channel.metadata.get('offered_qos_profiles', ''),
+                              channel.metadata.get('topic_type_hash', ''),
+                              channel.message_encoding),
+                    schema.encoding if schema else '', schema.data if schema else b'')
+                channel_map[record.channel_id] = cid
+            writer.write(cid, record.log_time, record.data, record.publish_time, record.sequence)
+            count += 1
+    finally:
+        writer.close({'recovered_from': str(src), 'recovery_note': scan.stop_reason or 'complete'})
+    return count

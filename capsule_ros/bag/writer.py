@@ -133,10 +133,18 @@ class BagWriter:
         """
         if info.name in self._channel_of:
             return self._channel_of[info.name]
+        if info.type not in self._schemas:
+            encoding, text = message_definition(info.type)
+            return self.add_topic_with_schema(info, encoding, text.encode('utf-8'))
+        return self.add_topic_with_schema(info, '', b'')
+
+    def add_topic_with_schema(self, info: TopicInfo, encoding: str, data: bytes) -> int:
+        """Like :meth:`add_topic` with the schema given (used when one is already known)."""
+        if info.name in self._channel_of:
+            return self._channel_of[info.name]
         schema_id = self._schemas.get(info.type)
         if schema_id is None:
-            encoding, text = message_definition(info.type)
-            schema_id = self._mcap.register_schema(info.type, encoding, text.encode('utf-8'))
+            schema_id = self._mcap.register_schema(info.type, encoding, data)
             self._schemas[info.type] = schema_id
         metadata = {'offered_qos_profiles': info.offered_qos_profiles,
                     'topic_type_hash': info.type_hash}
