@@ -44,7 +44,7 @@ from .params import CapsuleParams, Excitation
 from .resistance import ResistanceMap
 
 __all__ = ['State', 'EventKind', 'EVENT_DTYPE', 'AdvanceResult', 'Dynamics', 'DynamicsError',
-           'simulate', 'forcing_from_excitation', 'energy']
+           'simulate', 'forcing_from_excitation', 'interaction_force']
 
 
 class DynamicsError(RuntimeError):
@@ -229,35 +229,23 @@ def interaction_force(p: CapsuleParams, x_r, v_r, cos_gamma):
             + np.where(rear, p.k2 * (x_r + p.g2 * cos_gamma), 0.0))
 
 
-def energy(p: CapsuleParams, samples: np.ndarray, cos_gamma=1.0) -> np.ndarray:
-    """Kinetic plus spring (k, k1, k2) energy at each sample row (no map potential)."""
-    s = np.asarray(samples, dtype=np.float64).reshape(-1, 5)
-    x_r = s[:, 1] - s[:, 3]
-    d1 = np.maximum(x_r - p.g1 * cos_gamma, 0.0)
-    d2 = np.minimum(x_r + p.g2 * cos_gamma, 0.0)
-    return (0.5 * p.m_m * s[:, 2] ** 2 + 0.5 * p.m_c * s[:, 4] ** 2 + 0.5 * p.k * x_r ** 2
-            + 0.5 * p.k1 * d1 ** 2 + 0.5 * p.k2 * d2 ** 2)
-
-
 def forcing_from_excitation(excitation: Excitation, t0: float, t1: float) -> np.ndarray:
-    """(n, 2) array of the eq. (28) force changes in ``[t0, t1]``, the value at t0 first.
+    """(n, 2) array of the eq. (28) force changes in ``(t0, t1]``, led by the value at t0.
 
-    Edge times are ``n T`` and ``(n + D) T`` computed from the period index, so
-    long runs do not accumulate drift.
+    Edge times are ``n T`` and ``(n + D) T`` computed from the period index (no drift
+    over long runs), and the value at ``t0`` comes from the same edge times, so a
+    ``t0`` exactly on an edge gets the value after it.
     """
     T = excitation.period
-    n0 = math.floor(t0 / T)
-    n1 = math.floor(t1 / T) + 1
-    n = np.arange(n0, n1 + 1, dtype=np.float64)
-    on = n * T
-    off = (n + excitation.duty_cycle) * T
+    n = np.arange(math.floor(t0 / T) - 1, math.floor(t1 / T) + 2, dtype=np.float64)
     times = np.empty(2 * n.size)
     vals = np.empty(2 * n.size)
-    times[0::2], times[1::2] = on, off
+    times[0::2], times[1::2] = n * T, (n + excitation.duty_cycle) * T
     vals[0::2], vals[1::2] = excitation.amplitude, 0.0
+    before = np.nonzero(times <= t0)[0]
+    f0 = vals[before[-1]] if before.size else 0.0
     keep = (times > t0) & (times <= t1)
-    first = np.array([[t0, excitation.force(t0)]])
-    return np.concatenate([first, np.column_stack([times[keep], vals[keep]])])
+    return np.concatenate([[[t0, f0]], np.column_stack([times[keep], vals[keep]])])
 
 
 def simulate(params: CapsuleParams, rmap: ResistanceMap, excitation: Excitation,
