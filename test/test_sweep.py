@@ -228,3 +228,19 @@ def test_critical_force_command_refuses_unknown_names(tmp_path, capsys):
     assert _main('critical-force', '--vary', 'folds.height', '-0.001', '0.001', '0.001',
                  '--csv', str(tmp_path / 'x.csv')) == 2
     assert not (tmp_path / 'x.csv').exists()
+
+
+def test_steady_series_continues_the_recorded_motion(tmp_path):
+    from capsule_ros.analysis.sec33_plots import plot_portraits
+    from capsule_ros.analysis.sweep import steady_series
+    p = fold_params()
+    st = ContinuationSettings()
+    cont = continuation(p, [6e-3], st)
+    s = steady_series(p, cont.steps[0], st, n_periods=3, samples_per_period=200)
+    assert s['t'][0] == pytest.approx(300 * st.period) and s['t'].size == 601
+    # period-1: one period later the state is the same, and matches the recorded section
+    for key in ('x_r', 'v_r', 'x_c'):
+        assert s[key][200] == pytest.approx(s[key][0], abs=1e-6)
+    assert s['v_r'][0] == pytest.approx(cont.steps[0].section[-1, 2], abs=1e-9)
+    out = plot_portraits([('P-1-0-2', s)], tmp_path / 'p.png')
+    assert 0 < out.stat().st_size < 300_000

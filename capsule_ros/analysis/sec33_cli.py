@@ -97,6 +97,21 @@ def cmd_bifurcation(args) -> int:
                 for k, row in enumerate(s.section):
                     w.writerow(head + [k] + [repr(float(v)) for v in row])
         print(f'wrote {path}')
+    if args.portrait:
+        from .sec33_plots import plot_portraits
+        from .sweep import steady_series
+        ok = [s for s in cont.steps if not s.crossed]
+        if not ok:
+            raise ParameterError('--portrait: no steady motion before the crossing')
+        items = []
+        for pd in args.portrait:
+            s = min(ok, key=lambda st: abs(st.P_d - pd))
+            lab = paper_label(s.label) if args.paper_labels else s.label
+            items.append((f'P_d = {s.P_d * 1e3:.4g} mN: {lab}',
+                          steady_series(params, s, settings, rmap=rmap)))
+        out = args.portrait_plot or (str(Path(args.plot).with_suffix('')) + '-portraits.png'
+                                     if args.plot else 'portraits.png')
+        print(f'wrote {plot_portraits(items, out)}')
     if args.plot:
         fold_txt = f'h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm'
         title = (f'{fold_txt}, E = {params.E * 1e-3:g} kPa, H = {params.H * 1e3:g} mm; '
@@ -188,6 +203,11 @@ def register(sub) -> None:
     p.add_argument('--paper-labels', action='store_true',
                    help="write labels in the paper's order (front and rear counts swapped, "
                         'see docs/sec33.md)')
+    p.add_argument('--portrait', type=f._finite, action='append', default=[], metavar='PD',
+                   help='also draw the steady time series and phase portrait at the computed '
+                        'P_d nearest PD [N] (repeatable; Figs. 9b-e)')
+    p.add_argument('--portrait-plot', metavar='OUT.png',
+                   help='file of the --portrait figure (default: <plot>-portraits.png)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     p.set_defaults(func=cmd_bifurcation)
 

@@ -10,7 +10,7 @@ import numpy as np
 from .classify import FAMILY_COLOURS, family_of_label, paper_label
 from .sweep import Continuation
 
-__all__ = ['plot_bifurcation', 'plot_critical_force', 'axis_unit']
+__all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_portraits', 'axis_unit']
 
 #: how a dotted parameter is drawn: (factor from SI, axis label)
 _UNITS = {
@@ -21,6 +21,9 @@ _UNITS = {
     'tissue.young_modulus': (1e-3, "Young's modulus E [kPa]"),
     'tissue.friction': (1.0, 'friction coefficient mu [-]'),
 }
+
+
+_FAMILY_NAMES = {'other': 'period > 2', 'none': 'no class'}
 
 
 def axis_unit(name: str) -> tuple[float, str]:
@@ -103,7 +106,7 @@ def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Ma
     for xi, yi, f in zip(x, y, fam):
         if np.isfinite(yi):
             ax.plot(xi, yi, 'o', ms=3.5, color=FAMILY_COLOURS[f], zorder=3,
-                    label=f if f not in seen else None)
+                    label=_FAMILY_NAMES.get(f, f) if f not in seen else None)
             seen.add(f)
     ax.set_xlabel(xlabel)
     ax.set_ylabel('critical driven force $P_d$ [mN]')
@@ -113,3 +116,25 @@ def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Ma
     if title:
         ax.set_title(title, fontsize=9)
     return _save(fig, path)
+
+
+def plot_portraits(items: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: str | Path) -> Path:
+    """Per item a row: x_c (red) and x_m (blue) against t, and the phase portrait (x_r, v_r)
+    (Figs. 9b-e); ``items`` = (title, series) with series from ``sweep.steady_series``."""
+    plt = _pyplot()
+    n = max(1, len(items))
+    fig, axes = plt.subplots(n, 2, figsize=(9, 2.3 * n), squeeze=False)
+    for (title, s), (ax_t, ax_p) in zip(items, axes):
+        t = np.asarray(s['t'])
+        ax_t.plot(t - t[0], np.asarray(s['x_c']) * 1e3, color='tab:red', lw=1.0, label='$x_c$')
+        ax_t.plot(t - t[0], np.asarray(s['x_m']) * 1e3, color='tab:blue', lw=0.8, label='$x_m$')
+        ax_t.set_ylabel('[mm]')
+        ax_t.set_title(title, fontsize=9)
+        ax_t.grid(alpha=0.3)
+        ax_t.legend(fontsize=7, loc='upper left')
+        ax_p.plot(np.asarray(s['x_r']) * 1e3, np.asarray(s['v_r']), color='k', lw=0.6)
+        ax_p.set_ylabel('$v_r$ [m/s]')
+        ax_p.grid(alpha=0.3)
+    axes[-1][0].set_xlabel('time [s] (steady state, from the end of the run)')
+    axes[-1][1].set_xlabel('$x_r$ [mm]')
+    return _save(fig, path, dpi=80)

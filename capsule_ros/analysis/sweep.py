@@ -35,7 +35,7 @@ import numpy as np
 from ..model.params import CapsuleParams, Fold, ParameterError
 from .classify import IRREGULAR, MotionClass, classify, impacts_per_period
 
-__all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'crossed_position',
+__all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'steady_series', 'crossed_position',
            'studied_fold', 'pd_grid', 'continuation', 'critical_force', 'critical_force_task',
            'run_sweep', 'vary_params', 'CALIBRATED_FREQUENCY', 'CALIBRATED_DUTY']
 
@@ -87,6 +87,7 @@ class StepResult:
     x_c: float            #: head-centre position at the end of the run [m]
     section: np.ndarray   #: (n_record + 1, 5): t, x_r, v_r, x_c, v_c at the period starts
     wall: float = 0.0     #: seconds spent
+    end_state: Any = None  #: dynamics State at the end of the run (t = n T)
 
 
 @dataclass
@@ -194,13 +195,13 @@ class _Runner:
         if crossed:
             sec = np.empty((0, 5))
             return StepResult(P_d, 'crossed', None, 0, 0, True, self.state.x_c,
-                              sec, time.perf_counter() - t0)
+                              sec, time.perf_counter() - t0, self.state.copy())
         samples = np.concatenate(rows)[-(st.n_record + 1):]
         cls = self._classify(samples, events)
         sec = np.column_stack([samples[:, 0], samples[:, 1] - samples[:, 3],
                                samples[:, 2] - samples[:, 4], samples[:, 3], samples[:, 4]])
         return StepResult(P_d, cls.label, cls.period, cls.front, cls.rear, False,
-                          self.state.x_c, sec, time.perf_counter() - t0)
+                          self.state.x_c, sec, time.perf_counter() - t0, self.state.copy())
 
     def _classify(self, samples: np.ndarray, events: list[np.ndarray]) -> MotionClass:
         t = samples[:, 0]
@@ -216,6 +217,34 @@ class _Runner:
         return classify(section, fc, rc, max_period=self.settings.max_period,
                         rtol=self.settings.class_rtol, groups=self.groups,
                         floor=self.floor, drift=(3,))
+
+
+def steady_series(params: CapsuleParams, step: StepResult, settings: ContinuationSettings,
+                  n_periods: int = 5, samples_per_period: int = 400, rmap=None
+                  ) -> dict[str, np.ndarray]:
+    """Dense time series of ``n_periods`` more periods from the end of ``step`` (same P_d).
+
+    The motion is steady there, so these periods show the recorded motion (Figs. 9b-e);
+    the continuation itself is not touched.  Keys: t, x_m, v_m, x_c, v_c, x_r, v_r.
+    """
+    from ..mapcache import load_or_build
+    from ..model.dynamics import Dynamics
+    if step.end_state is None:
+        raise ValueError('the step has no end state')
+    rmap = rmap if rmap is not None else load_or_build(params, model='G')
+    dyn = Dynamics(params, rmap, rtol=settings.rtol, atol=settings.atol)
+    T, D = settings.period, settings.duty
+    n0 = int(round(step.end_state.t / T))
+    k = np.arange(n0, n0 + n_periods + 1, dtype=np.float64)
+    forcing = np.empty((2 * k.size, 2))
+    forcing[0::2, 0], forcing[0::2, 1] = k * T, step.P_d
+    forcing[1::2, 0], forcing[1::2, 1] = (k + D) * T, 0.0
+    t = (n0 + np.arange(n_periods * samples_per_period + 1) / samples_per_period) * T
+    t[0], t[-1] = step.end_state.t, (n0 + n_periods) * T
+    res = dyn.advance(step.end_state, t[-1], forcing, t)
+    s = res.samples
+    return {'t': s[:, 0], 'x_m': s[:, 1], 'v_m': s[:, 2], 'x_c': s[:, 3], 'v_c': s[:, 4],
+            'x_r': s[:, 1] - s[:, 3], 'v_r': s[:, 2] - s[:, 4]}
 
 
 def continuation(params: CapsuleParams, pd_values: Iterable[float],
