@@ -28,7 +28,8 @@ from numba.extending import intrinsic
 # --- parameter vector layout (built by dynamics.Dynamics) -----------------------------
 P_MM, P_MC, P_K, P_C, P_K1, P_K2, P_G1, P_G2, P_MUG = 0, 1, 2, 3, 4, 5, 6, 7, 8
 P_RTOL, P_ATOL, P_X0, P_DX, P_FXF, P_GAF, P_HMAX = 9, 10, 11, 12, 13, 14, 15
-N_PAR = 16
+P_CMIN = 16   # min cos(gamma) over the map and flat tissue: cheap pre-checks of the gaps
+N_PAR = 17
 
 # io vector layout: in = start state, out = end state
 IO_T, IO_XM, IO_VM, IO_XC, IO_VC, IO_STUCK, IO_FE, IO_H = 0, 1, 2, 3, 4, 5, 6, 7
@@ -45,9 +46,6 @@ ST_OK, ST_BAD_SAMPLES, ST_BAD_FORCING, ST_STEP_UNDERFLOW, ST_ZENO, ST_NONFINITE 
 # switching functions; each is written so that it "fires" when phi > 0
 # (or phi >= 0 for the inclusive ones), i.e. when the mode's condition breaks
 EV_FRONT_IN, EV_REAR_IN, EV_FRONT_OUT, EV_REAR_OUT, EV_STOP, EV_BREAK = 0, 1, 2, 3, 4, 5
-# the shell crosses a node of the map grid: F_x and gamma have a kink there (linear
-# interpolation); stepping onto it keeps the step-size control from stumbling over it
-EV_NODE = 6
 
 # Dormand-Prince 5(4) (scipy.integrate.RK45 tableau)
 _C2, _C3, _C4, _C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
@@ -95,12 +93,12 @@ def make_map(par, fxa, gaa):
     so they outlive every read.
     """
     return (par[P_X0], par[P_DX], fxa.shape[0] - 1, par[P_FXF], par[P_GAF],
-            fxa.ctypes.data, gaa.ctypes.data)
+            fxa.ctypes.data, gaa.ctypes.data, 1.0 / par[P_DX])
 
 
 @njit(cache=True, error_model='numpy')
 def _cell(x, M):
-    u = (x - M[0]) / M[1]
+    u = (x - M[0]) * M[7]
     nm1 = M[2]
     if not (u >= 0.0 and u <= nm1):
         return -1, 0.0
@@ -108,17 +106,6 @@ def _cell(x, M):
     if i > nm1 - 1:
         i = nm1 - 1
     return i, u - i
-
-
-@njit(cache=True, error_model='numpy')
-def _cellidx(x, M):
-    """Grid cell of x: i for x in [x_i, x_i+1), -1 left of the grid, n - 1 right of it."""
-    u = (x - M[0]) / M[1]
-    if not (u >= 0.0):
-        return -1
-    if u >= M[2]:
-        return M[2]
-    return int(u)
 
 
 @njit(cache=True, error_model='numpy')
@@ -143,15 +130,29 @@ def _t_reach(d, v, a):
 
 
 @njit(cache=True, error_model='numpy')
-def _node_time(y, k1, cell, M):
-    """Predicted time until x_c reaches a node bounding its cell, slightly overshot."""
-    v = y[3]
-    a = k1[3]
+def _node_time(y, k1, s, M):
+    """Predicted time until x_c reaches the next map node ahead, slightly overshot.
+
+    The map is linear between nodes, so F_x and gamma have kinks there; a step
+    straddling one is rejected by the error control, so steps are planned to end
+    just past it.  Sliding with friction (s != 0) the shell moves one way until it
+    stops (an event of its own), so only the node ahead counts.
+    """
+    u = (y[2] - M[0]) * M[7]
+    nm1 = M[2]
     tau = math.inf
-    if cell <= M[2] - 1:     # right boundary x_(cell+1)
-        tau = _t_reach(M[0] + (cell + 1) * M[1] - y[2], v, a)
-    if cell >= 0:            # left boundary x_cell
-        tau = min(tau, _t_reach(M[0] + cell * M[1] - y[2], v, a))
+    if s >= 0.0:
+        i = math.floor(u + 1e-6) + 1.0          # next node strictly ahead
+        if i < 0.0:
+            i = 0.0
+        if i <= nm1:
+            tau = _t_reach(M[0] + i * M[1] - y[2], y[3], k1[3])
+    if s <= 0.0:
+        i = math.ceil(u - 1e-6) - 1.0           # next node strictly behind
+        if i > nm1:
+            i = float(nm1)
+        if i >= 0.0:
+            tau = min(tau, _t_reach(M[0] + i * M[1] - y[2], y[3], k1[3]))
     return 1.01 * tau
 
 
@@ -209,7 +210,7 @@ def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
         fi = f_inter(xr, vr, zone, cg_st, P)
         return (vr, (fe - fi) / P[P_MM], 0.0, 0.0)     # eq. (31), shell held
     cg = 1.0
-    if zone != 0:
+    if (zone == 1 and P[P_G1] != 0.0) or (zone == -1 and P[P_G2] != 0.0):
         cg = map_cosg(y[2], M)
     fi = f_inter(xr, vr, zone, cg, P)
     fx = map_fx(y[2], M)
@@ -219,12 +220,10 @@ def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
 
 
 @njit(cache=True, error_model='numpy')
-def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg):
+def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M):
     """Switching function j at state y (fires when > 0, or >= 0 for the inclusive ones)."""
     if j == EV_STOP:
         return -s * y[3]
-    if j == EV_NODE:
-        return node_sg * (y[2] - node_x)
     if stuck:
         cg = cg_st
     else:
@@ -401,7 +400,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
     ev = np.empty((max(ev_cap, 4), 5))
     nev = 0
     P = (par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7], par[8], par[9],
-         par[10], par[11], par[12], par[13], par[14], par[15])
+         par[10], par[11], par[12], par[13], par[14], par[15], par[16])
     M = make_map(par, fxa, gaa)
     t = io[IO_T]
     rtol = par[P_RTOL]
@@ -436,7 +435,6 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
 
     # mode from the state (eqs. 29, 30)
     zone = classify_zone(y[0], map_cosg(y[2], M), P)
-    cell = _cellidx(y[2], M)
     stuck, s = _friction_mode(y, zone, P, M)
     was_stuck = io[IO_STUCK] != 0.0
     if stuck and not was_stuck:
@@ -506,7 +504,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
 
         tau_node = math.inf
         if not stuck:
-            tau_node = _node_time(y, k1, cell, M)
+            tau_node = _node_time(y, k1, s, M)
         # --- one Dormand-Prince step, repeated until accepted ---------------------
         while True:
             hh = h
@@ -554,38 +552,27 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         q0 = q1 = q2 = q3 = (0.0, 0.0, 0.0, 0.0)
         j_best = -1
         t_best = t_new
-        node_x = 0.0
-        node_sg = 0.0
-        best_sg = 0.0
         y_best = ynew
-        for j in range(7):
-            if j == EV_FRONT_IN or j == EV_REAR_IN:
-                if zone != 0:
+        for j in range(6):
+            # zone switches; cos(gamma) lies in [cmin, 1], which rules most steps out cheaply
+            if j == EV_FRONT_IN:
+                if zone != 0 or ynew[0] <= P[P_G1] * P[P_CMIN]:
+                    continue
+            elif j == EV_REAR_IN:
+                if zone != 0 or ynew[0] >= -P[P_G2] * P[P_CMIN]:
                     continue
             elif j == EV_FRONT_OUT:
-                if zone != 1:
+                if zone != 1 or ynew[0] > P[P_G1]:
                     continue
             elif j == EV_REAR_OUT:
-                if zone != -1:
+                if zone != -1 or ynew[0] < -P[P_G2]:
                     continue
             elif j == EV_STOP:
                 if stuck or mug <= 0.0:
                     continue
-            elif j == EV_NODE:
-                if stuck:
-                    continue
-                c_new = _cellidx(ynew[2], M)
-                if c_new == cell:
-                    continue
-                if c_new > cell:
-                    node_sg = 1.0
-                    node_x = M[0] + (cell + 1) * M[1]
-                else:
-                    node_sg = -1.0
-                    node_x = M[0] + cell * M[1]
             elif not stuck:
                 continue
-            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
+            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M)
             if not _fires(j, fb):
                 continue
             if not have_q:
@@ -596,7 +583,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                 have_q = True
             # bracket [ta, tb]: phi does not fire at ta, fires at tb
             ta = t
-            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg), 0.0)
+            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M), 0.0)
             tb = t_new
             yb = ynew
             side = 0
@@ -611,7 +598,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                     if not (tm > ta and tm < tb):
                         tm = 0.5 * (ta + tb)
                 ym = _dense(t, hh, y, q0, q1, q2, q3, tm)
-                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
+                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M)
                 if _fires(j, fm):
                     tb = tm
                     fb = fm
@@ -626,7 +613,6 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                         fb *= 0.5
                     side = -1
             if j_best < 0 or tb < t_best:
-                best_sg = node_sg
                 j_best = j
                 t_best = tb
                 y_best = yb
@@ -669,9 +655,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         y = y_best
         if stuck:
             y = (y[0], y[1], y[2], 0.0)
-        if j_best == EV_NODE:
-            cell += 1 if best_sg > 0.0 else -1   # tracked, not recomputed: rounding at the node
-        elif j_best == EV_FRONT_IN:
+        if j_best == EV_FRONT_IN:
             zone = 1
             ev, nev = _record(ev, nev, t, K_FRONT_START, y)
         elif j_best == EV_REAR_IN:

@@ -138,6 +138,8 @@ class Dynamics:
         par[_k.P_X0], par[_k.P_DX] = rmap.x0, rmap.dx
         par[_k.P_FXF], par[_k.P_GAF] = rmap.flat[0], rmap.flat[4]
         par[_k.P_HMAX] = max_step
+        par[_k.P_CMIN] = math.cos(min(max(float(np.max(np.abs(rmap.gamma))), abs(rmap.flat[4])),
+                                      0.5 * math.pi))
         self._par = par
         self._fx = np.ascontiguousarray(rmap.F_x, dtype=np.float64)
         self._ga = np.ascontiguousarray(rmap.gamma, dtype=np.float64)
