@@ -84,10 +84,11 @@ class _DirectSink:
     def flush(self) -> None:
         pass
 
-    def close(self) -> None:
+    def close(self, fsync: bool = True) -> None:
         if self._fd >= 0:
             try:
-                os.fsync(self._fd)
+                if fsync:
+                    os.fsync(self._fd)
             finally:
                 os.close(self._fd)
                 self._fd = -1
@@ -229,8 +230,11 @@ class BagWriter:
         }
         return yaml.safe_dump(meta, sort_keys=False, default_flow_style=False)
 
-    def close(self, custom_data: Mapping[str, str] | None = None) -> None:
-        """Last chunk, rosbag2 metadata record, summary, footer; closes the file. Idempotent."""
+    def close(self, custom_data: Mapping[str, str] | None = None, fsync: bool = True) -> None:
+        """Last chunk, rosbag2 metadata record, summary, footer; closes the file. Idempotent.
+
+        ``fsync`` also waits for the data to reach the disk (not needed to survive a
+        crash of the process, only of the machine)."""
         if self.closed:
             return
         self.closed = True
@@ -240,7 +244,7 @@ class BagWriter:
                 'serialized_metadata': self.rosbag2_metadata(custom_data)})
             self._mcap.finish()
         finally:
-            self._sink.close()
+            self._sink.close(fsync)
 
 
 _SPLIT_RE = r'_(\d+)\.mcap$'
@@ -363,7 +367,7 @@ class SplitBagWriter:
         if not self._split_mode:
             raise ValueError('splitting is off (output is one file)')
         old = self._writer
-        old.close(self._custom_data() if self._custom_data else None)
+        old.close(self._custom_data() if self._custom_data else None, fsync=False)
         while True:
             path = self._next_path()
             try:

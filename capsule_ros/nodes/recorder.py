@@ -150,7 +150,7 @@ class Recorder(Node):
         """Declare; an override that is refused (range, type, ``check``) falls back to the default."""
         desc = ParameterDescriptor(description=description, **descriptor)
         try:
-            value = self.declare_parameter(name, default, desc).value
+            value = self._declare_one(name, default, desc, ignore_override=False)
             problem = check(value) if check else None
         except Exception as exc:  # rclpy's InvalidParameter{Value,Type}Exception
             value, problem = None, str(exc)
@@ -159,8 +159,19 @@ class Recorder(Node):
             self.get_logger().warning(f'parameter {name}: refused ({problem}); using the default '
                                       f'{default!r}')
             self._undeclare_quietly(name)
-            value = self.declare_parameter(name, default, desc, ignore_override=True).value
+            value = self._declare_one(name, default, desc, ignore_override=True)
         return value
+
+    def _declare_one(self, name: str, default: Any, desc: ParameterDescriptor,
+                     ignore_override: bool) -> Any:
+        if isinstance(default, list):  # [] would be typed BYTE_ARRAY: declare the type instead
+            value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc,
+                                           ignore_override=ignore_override).value
+            if value is None:
+                self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, list(default))])
+                value = list(default)
+            return value
+        return self.declare_parameter(name, default, desc, ignore_override=ignore_override).value
 
     def _undeclare_quietly(self, name: str) -> None:
         try:
@@ -193,7 +204,8 @@ class Recorder(Node):
         self._declare('discovery_period', 0.5, 'seconds between polls of the graph for new topics',
                       floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
                       read_only=True)
-        self._declare('queue_depth', 1000, 'subscription history depth (keep last)',
+        self._declare('queue_depth', 10000, 'subscription history depth (keep last): messages '
+                      'that may wait between two polls',
                       integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
                       read_only=True)
         self._declare('poll_period', 0.001, 'seconds between polls of the subscriptions (all queued '
@@ -372,9 +384,10 @@ class Recorder(Node):
 
         return write
 
-    def _poll(self) -> None:
-        """Take and write everything queued on every subscription (poll mode)."""
+    def _poll(self) -> int:
+        """Take and write everything queued on every subscription (poll mode); returns the count."""
         limit = self._drain
+        count = 0
         with self._lock:
             for handle, msg_type, write in self._poll_list:
                 with handle:
@@ -384,7 +397,27 @@ class Recorder(Node):
                         if got is None:
                             break
                         write(got[0], got[1])
+                        count += 1
             self._progress_tick()
+        return count
+
+    def _drain_until_quiet(self, quiet: float = 0.2, longest: float = 1.0) -> None:
+        """At shutdown: keep taking until nothing came for ``quiet`` s (at most ``longest`` s).
+
+        Reliable DDS may still be re-sending messages the publisher wrote just
+        before the stop; they would be lost otherwise."""
+        clock = time.monotonic
+        start = last = clock()
+        while True:
+            try:
+                if self._poll():
+                    last = clock()
+            except Exception:
+                return
+            now = clock()
+            if now - last >= quiet or now - start >= longest:
+                return
+            time.sleep(0.01)
 
     def _poll_loop(self) -> None:
         """Poll thread: one poll every ``poll_period`` s until close (or ROS shutdown)."""
@@ -517,10 +550,7 @@ class Recorder(Node):
         if self._sub_node is not None:
             if self._poll_thread.is_alive():
                 self._poll_thread.join(timeout=5.0)
-            try:
-                self._poll()  # what is still queued
-            except Exception:
-                pass
+            self._drain_until_quiet()  # what is still queued or on its way
         self._closed = True
         if self._sub_node is not None:
             try:
