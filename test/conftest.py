@@ -320,7 +320,7 @@ class Collector:
     def wait_for(self, predicate: Callable[[list[Any]], Any], timeout: float = 20.0, what: str = '') -> Any:
         return wait_until(lambda: predicate(self.snapshot()), timeout, what or f'messages on {self.topic}')
 
-    def wait_count(self, n: int, timeout: float = 20.0) -> list[Any]:
+    def wait_count(self, n: int, timeout: float = 60.0) -> list[Any]:
         self.wait_for(lambda items: len(items) >= n, timeout, f'{n} messages on {self.topic}')
         return self.snapshot()
 

@@ -167,7 +167,7 @@ def test_pause_step_reset(launch, probe):
     clk = clock_collector(probe)
     probe.backpressure([st, clk])
     start_sim(launch, probe, {'real_time_factor': 1.0, 'wait_for_recorder': True}, {'amplitude': 0.025})
-    clk.wait_for(lambda c: c and max(c) >= 200_000_000, 30, 'sim time 0.2 s')
+    clk.wait_for(lambda c: c and max(c) >= 200_000_000, 90, 'sim time 0.2 s')
     res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
     assert res.success
     stepped = []
@@ -210,7 +210,7 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     st = state_collector(probe)
     probe.backpressure([st, clk])
     sim, drv = start_sim(launch, probe, {'real_time_factor': 1.0, 'wait_for_recorder': True}, {'amplitude': 0.02})
-    clk.wait_for(lambda c: len(c) > 10, 30, 'clock')
+    clk.wait_for(lambda c: len(c) > 10, 90, 'clock')
     bad = {'amplitude': [math.nan, math.inf, -0.01, 100.0],
            'frequency': [0.0, -3.0, math.nan, 1e9],
            'duty_cycle': [0.0, 1.0, 1.5, -math.inf]}

@@ -198,3 +198,18 @@ def test_raw_templates_round_trip():
 
 def test_chunk_grid_constant():
     assert CHUNK_TICKS >= 1
+
+
+def test_simulator_constants_match_the_model():
+    from capsule_ros.model.dynamics import EventKind
+    from capsule_ros.nodes import simulator
+    assert simulator.FORCE_CHANGE == EventKind.FORCE_CHANGE
+
+
+def test_launch_file_names_the_executables():
+    import ast
+    from pathlib import Path
+    src = (Path(__file__).resolve().parent.parent / 'launch' / 'capsule.launch.py').read_text()
+    tree = ast.parse(src)
+    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    assert {'simulator', 'coil_driver', 'recorder', 'capsule_simulator', 'capsule_recorder'} <= strings

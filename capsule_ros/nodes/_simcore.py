@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from ..model.dynamics import Dynamics, State
 from ..model.params import CapsuleParams
 from ..model.resistance import ResistanceMap
 
@@ -186,13 +185,14 @@ class SimCore:
     rmap: ResistanceMap
     initial_position: float
     rate: float
-    dyn: Dynamics = field(init=False)
-    state: State = field(init=False)
+    dyn: 'Dynamics' = field(init=False)   # noqa: F821 - imported late (numba start-up cost)
+    state: 'State' = field(init=False)   # noqa: F821
     grid: TickGrid = field(init=False)
     t_ns: int = field(init=False)        #: integration time of ``state``
     next_k: int = field(init=False)      #: next tick to compute
 
     def __post_init__(self) -> None:
+        from ..model.dynamics import Dynamics
         self.dyn = Dynamics(self.params, self.rmap)
         self.reset()
 
@@ -204,6 +204,7 @@ class SimCore:
 
     def swap(self, params: CapsuleParams, model: str, rmap: ResistanceMap) -> None:
         """New physics from the current state on (at a chunk boundary)."""
+        from ..model.dynamics import Dynamics
         self.params, self.model, self.rmap = params, model, rmap
         self.dyn = Dynamics(params, rmap)
 

@@ -170,12 +170,12 @@ class CoilDriver(Node):
         for name in ('amplitude', 'frequency', 'duty_cycle'):
             self.create_subscription(Float64, f'coil/{name}',
                                      lambda m, n=name: self._on_topic(n, m.data), 10)
-        self.spin_pause = 0.002   # [s] between callbacks: bounds the /clock work (see spin_with)
+        self.spin_pause = 0.001   # [s] between callbacks: bounds the /clock work (see spin_with)
         self.matched = False
         self._last_match_check = 0.0
         self.last_now: int | None = None
         self.sent = 0
-        self.timer = self.create_timer(0.002, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.timer = self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'coil driver: P_d={amp} N, f={freq} Hz, D={duty}, enabled={on}; '
             f'sim time={self.get_parameter("use_sim_time").value}')
@@ -238,7 +238,7 @@ class CoilDriver(Node):
         if self.last_now is not None and now < self.last_now:
             self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
             self.schedule.restart(now)
-            self.spin_pause = 0.002   # [s] between callbacks: bounds the /clock work (see spin_with)
+            self.spin_pause = 0.001   # [s] between callbacks: bounds the /clock work (see spin_with)
         self.matched = False
         self._last_match_check = 0.0
         self.last_now = now

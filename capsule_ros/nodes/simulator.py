@@ -43,7 +43,6 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
-from ..model.dynamics import EventKind  # noqa: E402
 from ..model.params import FOLD_KEYS, PARAMETER_SPECS, TABLE1, CapsuleParams, ParameterError  # noqa: E402
 from ._rawmsg import RawTemplate  # noqa: E402
 from ._simcore import DERIV_INDEX, NS, STATE_NAMES, Chunk, ForceSchedule, SimCore, event_name, load_map  # noqa: E402
@@ -93,6 +92,9 @@ class Simulator(Node):
         except ParameterError as exc:
             raise ValueError(f'refused parameters: {exc}') from None
         self._ready = True
+        self._init_io()
+        if not self.wait_recorder:   # time zero at once; the dynamics (numba) load below takes a while
+            self._publish_clock(0)
         t0 = time.perf_counter()
         rmap = load_map(params, self.model)
         self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
@@ -121,7 +123,6 @@ class Simulator(Node):
         self.overruns = 0            # real-time ticks later than MAX_LATENESS (schedule re-anchored)
         self._first_tick_wall: float | None = None
 
-        self._init_io()
         self.add_post_set_parameters_callback(self._applied)
         self._thread = threading.Thread(target=self._loop_guarded, name='capsule_sim_loop', daemon=True)
         self._thread.start()
@@ -360,6 +361,8 @@ class Simulator(Node):
                 self._wait(0.05)
             self.get_logger().info('recorder is up')
         self._progress_seen = time.monotonic()
+        if self.wait_recorder:   # time zero once the recorder listens; tick 0 follows when F_e(0) is known
+            self._publish_clock(0)
         while not self._stop:
             # --- requests from the services / parameters ---------------------------
             with self._cv:
@@ -408,7 +411,7 @@ class Simulator(Node):
                     if b is not None:
                         chunk = self.core.advance(self.schedule, b)
                         self._pending_events.extend(e for e in chunk.events
-                                                    if e['kind'] != EventKind.FORCE_CHANGE)
+                                                    if e['kind'] != FORCE_CHANGE)
                 if b is None:
                     if end_ns is not None and self.core.t_ns >= end_ns:
                         if not end_reported:
@@ -540,6 +543,7 @@ class Simulator(Node):
                   f'real-time overruns: {self.overruns}', file=sys.stderr, flush=True)
 
 
+FORCE_CHANGE = 8   # EventKind.FORCE_CHANGE (checked against the model in the tests); edges are on coil/force
 _I_GAMMA = STATE_NAMES.index('gamma')
 _I_FX = STATE_NAMES.index('F_x')
 _I_FY = STATE_NAMES.index('F_y')
