@@ -134,6 +134,7 @@ def test_record_replay_record_gives_the_same_messages(tmp_path, probe, procs):
     rec2 = recorder(tmp_path, second, topics)
     procs.append(rec2)
     seen = len(progress)
+    wait_until(lambda: progress.sub.get_publisher_count() >= 1, 30, 'second recorder progress')
     play = replay(tmp_path, first, min_subscribers=1)
     procs.append(play)
     assert play.wait(60) == 0, play.output()
@@ -158,15 +159,21 @@ def test_record_replay_record_gives_the_same_messages(tmp_path, probe, procs):
 def test_rate_factor_and_clock_from_log_times(tmp_path, probe, procs, rate):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
 
     n, dt = (101, 0.02) if rate > 1 else (21, 0.02)   # bag spans 2 s or 0.4 s
     bag = write_seq_bag(tmp_path / 'seq.mcap', n, dt, topics=('/rt/seq',))
-    seq = probe.collect('/rt/seq', Float64, keep=lambda m: m.data)
-    clock = probe.collect('/clock', Clock, keep=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
-    play = replay(tmp_path, bag, rate=rate, min_subscribers=1)
+    seq = probe.collect('/rt/seq', Float64, qos=1000, keep=lambda m: m.data)
+    clock = probe.collect('/clock', Clock, qos=1000, keep=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
+    play = replay(tmp_path, bag, rate=rate, min_subscribers=1, start_paused=True)
     procs.append(play)
-    seq.wait_count(n, timeout=60)
-    assert play.wait(30) == 0, play.output()
+    # both sides of discovery done before playing: the replay's (min_subscribers), ours:
+    wait_until(lambda: seq.sub.get_publisher_count() >= 1 and clock.sub.get_publisher_count() >= 1,
+               30, 'the replay matched')
+    assert probe.call(Trigger, '/capsule_replay/resume').message == 'resumed'
+    assert play.wait(60) == 0, play.output()
+    seq.wait_for(lambda items: len(items) >= n, 10,
+                 f'{n} messages (got {len(seq)}, clock {len(clock)}): {play.output()}')
     assert seq.snapshot() == [float(k) for k in range(n)]
     expected = [LOG0 + int(round(k * dt * 1e9)) for k in range(n)]
     assert clock.snapshot() == expected
@@ -182,12 +189,13 @@ def test_topic_filter_pause_and_resume(tmp_path, probe, procs):
 
     n = 100
     bag = write_seq_bag(tmp_path / 'two.mcap', n, 0.02)
-    seq = probe.collect('/rt/seq', Float64, keep=lambda m: m.data)
-    other = probe.collect('/rt/other', Float64, keep=lambda m: m.data)
+    seq = probe.collect('/rt/seq', Float64, qos=1000, keep=lambda m: m.data)
+    other = probe.collect('/rt/other', Float64, qos=1000, keep=lambda m: m.data)
     play = replay(tmp_path, bag, topics=['rt/seq'], start_paused=True, min_subscribers=1,
                   publish_clock=False)
     procs.append(play)
     probe.wait_for_publishers('/rt/seq', 1, timeout=30)
+    wait_until(lambda: seq.sub.get_publisher_count() >= 1, 30, 'the replay matched')
     assert probe.node.count_publishers('/rt/other') == 0
     assert probe.node.count_publishers('/clock') == 0
     r = probe.call(Trigger, '/capsule_replay/pause')

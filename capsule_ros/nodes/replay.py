@@ -15,11 +15,13 @@ treated like any other topic.
 
 QoS of each publisher: from the channel's recorded ``offered_qos_profiles``
 (reliable if any recorded publisher was, transient local if any was, the
-largest keep-last depth), else the default (reliable, volatile, keep last 10).
+largest keep-last depth), else the default (reliable, volatile, keep last 10);
+volatile publishers keep at least ``history_depth`` (1000) messages so that a
+reliable subscriber matched late still receives every message.
 
 Parameters: ``bag`` (path, required), ``rate`` (> 0, default 1), ``loop``,
 ``topics`` (names to play, empty = all), ``start_paused``, ``publish_clock``,
-``min_subscribers`` (wait until every publisher has that many subscriptions
+``history_depth``, ``min_subscribers`` (wait until every publisher has that many subscriptions
 before playing; 0 = do not wait), ``exit_at_end`` (default true: leave once
 everything is played and acknowledged).  ``rate`` and ``loop`` may be changed
 while playing.
@@ -56,16 +58,23 @@ CLOCK_TOPIC = '/clock'
 MAX_RATE = 1000.0
 
 
-def qos_from_offers(offers: list[dict]) -> QoSProfile:
-    """Publisher QoS matching what the recorded publishers offered (default QoS if none)."""
+def qos_from_offers(offers: list[dict], min_depth: int = 1) -> QoSProfile:
+    """Publisher QoS matching what the recorded publishers offered (default QoS if none).
+
+    A volatile keep-last publisher keeps at least ``min_depth`` messages (the depth is
+    local and does not take part in QoS matching): a reliable subscriber whose side of
+    discovery completes after the first messages still gets them retransmitted.
+    """
     if not offers:
-        return QoSProfile(depth=10)
+        return QoSProfile(depth=max(10, min_depth))
     def pol(o: dict, key: str) -> str:
         return str(o.get(key, '')).lower()
     reliable = any(pol(o, 'reliability') in ('reliable', '1') for o in offers)
     latched = any(pol(o, 'durability') in ('transient_local', '1') for o in offers)
     keep_all = all(pol(o, 'history') in ('keep_all', '2') for o in offers)
     depth = max([int(o.get('depth', 0) or 0) for o in offers] + [1])
+    if not latched:
+        depth = max(depth, min_depth)
     return QoSProfile(
         history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
         depth=depth,
@@ -105,6 +114,10 @@ class Replay(Node):
         self._min_subs = int(declare(self, 'min_subscribers', 0, 'before playing, wait until '
                                      'every publisher has this many subscriptions', lo=0,
                                      hi=1000, integer=True, read_only=True))
+        self._depth = int(declare(self, 'history_depth', 1000, 'keep-last depth of each volatile '
+                                  'publisher, at least the recorded one (lets late-matching '
+                                  'reliable subscribers catch up)', lo=1, hi=1_000_000,
+                                  integer=True, read_only=True))
         self._exit_at_end = bool(declare(self, 'exit_at_end', True, 'exit when everything is '
                                          'played (not looping)', read_only=True))
         if self._rate <= 0.0:
@@ -139,13 +152,14 @@ class Replay(Node):
                                           'not played')
                 continue
             self._pubs[name] = self.create_publisher(msg_type, name,
-                                                     qos_from_offers(ts.offered_qos_profiles))
+                                                     qos_from_offers(ts.offered_qos_profiles,
+                                                                     self._depth))
         missing = sorted(wanted - set(info.topics))
         if missing:
             self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
         self._clock_pub = None
         if self._publish_clock and not self._has_clock:
-            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10)
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos_from_offers([], self._depth))
         self._total = sum(info.topics[n].message_count for n in self._pubs)
         self.get_logger().info(f'playing {self._path}: {self._total} messages on '
                                f'{len(self._pubs)} topics, {info.duration_ns * 1e-9:.3f} s '
