@@ -95,8 +95,9 @@ def bench_recorder(tmp: Path, sim_seconds: float) -> dict[str, object]:
 class ClockListener:
     """A client: /clock with the default QoS, receive times from perf_counter."""
 
-    def __init__(self) -> None:
+    def __init__(self, rt_priority: int = 0) -> None:
         import rclpy
+        self.rt_priority = rt_priority
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         self.ctx = rclpy.Context()
@@ -113,6 +114,8 @@ class ClockListener:
         self.recv.append((time.perf_counter(), m.clock.sec * 1_000_000_000 + m.clock.nanosec))
 
     def _spin(self) -> None:
+        if self.rt_priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
         try:
             self.ex.spin()
         except Exception:  # noqa: BLE001
@@ -141,9 +144,9 @@ def sleep_loop_jitter(seconds: float = 5.0) -> dict[str, float]:
     return {'p50_ms': float(np.percentile(a, 50)), 'p99_ms': float(np.percentile(a, 99)), 'max_ms': float(a.max())}
 
 
-def bench_realtime(tmp: Path, wall_seconds: float) -> dict[str, float]:
-    lis = ClockListener()
-    sim = node('simulator', {'real_time_factor': 1.0}, tmp / 'rt_sim.log')
+def bench_realtime(tmp: Path, wall_seconds: float, prio: int = 0) -> dict[str, float]:
+    lis = ClockListener(prio)
+    sim = node('simulator', {'real_time_factor': 1.0, 'realtime_priority': prio}, tmp / 'rt_sim.log')
     drv = node('coil_driver', {'amplitude': 0.025}, tmp / 'rt_drv.log')
     try:
         t0 = time.monotonic()
@@ -208,10 +211,13 @@ def main() -> int:
         base = sleep_loop_jitter(3.0 if q else 5.0)
         print(f'[baseline] plain Python 1 kHz sleep loop lateness: p50 {base["p50_ms"]:.3f} ms, p99 '
               f'{base["p99_ms"]:.3f} ms, max {base["max_ms"]:.3f} ms (load {os.getloadavg()[0]:.2f})', flush=True)
-        rt = bench_realtime(tmp, 5.0 if q else 20.0)
-        print(f'[real-time] factor {rt["factor"]:.4f} (goal 1.00 +- 0.01) over {rt["ticks_received"]} ticks; '
-              f'/clock jitter at a client: p50 {rt["jitter_p50_ms"]:.3f} ms, p99 {rt["jitter_p99_ms"]:.3f} ms '
-              f'(goal <= 1 ms), max {rt["jitter_max_ms"]:.3f} ms; simulator overruns {rt["sim_overruns"]}', flush=True)
+        for prio in (0, 50):
+            rt = bench_realtime(tmp, 5.0 if q else 20.0, prio)
+            how = 'normal scheduling' if not prio else f'realtime_priority {prio} (client thread SCHED_FIFO too)'
+            print(f'[real-time, {how}] factor {rt["factor"]:.4f} (goal 1.00 +- 0.01) over {rt["ticks_received"]} '
+                  f'ticks; /clock jitter at a client: p50 {rt["jitter_p50_ms"]:.3f} ms, p99 '
+                  f'{rt["jitter_p99_ms"]:.3f} ms (goal <= 1 ms), max {rt["jitter_max_ms"]:.3f} ms; simulator '
+                  f'overruns {rt["sim_overruns"]}', flush=True)
         st = bench_startup(tmp, 2 if q else 5)
         print(f'[start-up] process start to first /clock at a client (cached map): '
               f'{", ".join(f"{x:.2f}" for x in st)} s; median {np.median(st):.2f} s (goal <= 2 s)', flush=True)

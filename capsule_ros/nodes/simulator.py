@@ -9,7 +9,9 @@ events happened since the last tick), ``capsule/pose``, ``capsule/pitch``,
   :data:`STATE_NAMES` and ``position`` holds their values (SI units):
   ``x_c v_c x_m v_m x_r v_r F_e F_i F_x F_y M F_f F_resist delta_max gamma stuck
   late_forces``; ``F_resist = F_x + F_f`` (contact plus friction), ``stuck`` 1/0,
-  ``late_forces`` the number of ``coil/force`` messages stamped in the past.
+  ``late_forces`` the number of ``coil/force`` messages stamped in the past; ``velocity`` holds
+  the time derivatives of ``x_c v_c x_m v_m x_r v_r`` (0 for the others) and ``effort`` zeros
+  (rosbags cannot read a JointState with an empty sequence).
 * ``capsule/impacts`` (diagnostic_msgs/DiagnosticArray): one DiagnosticStatus
   per switching event of the dynamics since the previous tick (impact start/end
   at the front/rear constraint, stick, break-away, reversal); ``name`` is the
@@ -23,6 +25,7 @@ See the module docstrings of :mod:`._simcore` and the README for the handshake.
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -81,12 +84,16 @@ class Simulator(Node):
                            lo=0.0, hi=1e6)
         self.sync = declare(self, 'coil_sync', True,
                             'handshake: never integrate past the latest coil/force stamp (false: plain force input)')
-        self.lead = declare(self, 'recorder_lead', 5, 'back-pressure: max. publish periods ahead of '
+        self.lead = declare(self, 'recorder_lead', 8, 'back-pressure: max. publish periods ahead of '
                             'capsule_recorder/progress (0: off)', lo=0, hi=1_000_000, integer=True)
         self.wait_recorder = declare(self, 'wait_for_recorder', False,
                                      'hold at time zero until a recorder is up and subscribed')
         self.end_time = declare(self, 'end_time', 0.0, 'stop and exit at this sim time [s] (0: run forever)',
                                 lo=0.0, hi=1e9)
+        self.rt_priority = declare(self, 'realtime_priority', 0,
+                                   'SCHED_FIFO priority of the loop thread while real_time_factor > 0 '
+                                   '(needs CAP_SYS_NICE; 0: normal scheduling)', lo=0, hi=99, integer=True)
+        self._rt_policy_applied = 0
         try:
             params = CapsuleParams.from_flat(self._phys, strict=True)
         except ParameterError as exc:
@@ -307,10 +314,14 @@ class Simulator(Node):
             elif p.name == 'coil_sync':
                 with self._cv:
                     self.sync = bool(p.value)
+                    if not self.sync:
+                        self.schedule.epoch_ns = None   # plain input: take every message
             elif p.name == 'recorder_lead':
                 self.lead = int(p.value)
             elif p.name == 'end_time':
                 self.end_time = float(p.value)
+            elif p.name == 'realtime_priority':
+                self.rt_priority = int(p.value)
             elif p.name == 'initial_position':
                 self.core.initial_position = float(p.value)
                 self.get_logger().info('initial_position applies at the next reset')
@@ -409,7 +420,15 @@ class Simulator(Node):
                 with self._cv:
                     b = self.core.next_boundary(self.schedule, sync, end_ns)
                     if b is not None:
-                        chunk = self.core.advance(self.schedule, b)
+                        try:
+                            chunk = self.core.advance(self.schedule, b)
+                        except (RuntimeError, ValueError) as exc:   # DynamicsError is a RuntimeError
+                            self.get_logger().error(
+                                f'integration failed at t = {self.core.t_ns * 1e-9:.9f} s: {exc}; paused '
+                                '(change parameters or call ~/reset, then resume)')
+                            self._paused = True
+                            chunk = None
+                            continue
                         self._pending_events.extend(e for e in chunk.events
                                                     if e['kind'] != FORCE_CHANGE)
                 if b is None:
@@ -428,12 +447,14 @@ class Simulator(Node):
             t_ns = int(chunk.ticks_ns[i])
             # --- back-pressure from the recorder -----------------------------------
             if not self._backpressure_ok(t_ns):
-                self._reanchor = True
-                self._wait(0.01)
+                self._wait(0.01)   # real-time mode catches up afterwards (up to MAX_LATENESS late)
                 continue
             # --- real-time pacing (absolute deadlines) -----------------------------
             rtf = self.rtf
-            if rtf > 0.0:
+            want = self.rt_priority if rtf > 0.0 else 0
+            if want != self._rt_policy_applied:
+                self._set_priority(want)
+            if rtf > 0.0 and not stepping:
                 if self._reanchor:
                     wall_anchor, sim_anchor = time.perf_counter(), t_ns * 1e-9
                     self._reanchor = False
@@ -452,7 +473,19 @@ class Simulator(Node):
             if stepping:
                 with self._cv:
                     self._step_done += 1
+                    self._reanchor = True
                     self._cv.notify_all()
+
+    def _set_priority(self, prio: int) -> None:
+        """SCHED_FIFO for this (loop) thread in real-time mode; never while running as fast as possible."""
+        self._rt_policy_applied = prio
+        try:
+            if prio > 0:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            else:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warning(f'realtime_priority {prio}: cannot change the scheduling ({exc})')
 
     def _blocked(self, since: float | None, last_repeat: float) -> tuple[float, float]:
         """Waiting for coil/force (handshake); repeat /clock once a second so a driver can follow."""
@@ -468,7 +501,6 @@ class Simulator(Node):
                     f'waiting for coil/force beyond t = {self.core.t_ns * 1e-9:.6f} s (coil_sync is true: is '
                     'coil_driver running? set coil_sync false for a plain force publisher)',
                     throttle_duration_sec=10.0)
-        self._reanchor = True
         self._wait(0.05)
         return since, last_repeat
 
