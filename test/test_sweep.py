@@ -244,3 +244,14 @@ def test_steady_series_continues_the_recorded_motion(tmp_path):
     assert s['v_r'][0] == pytest.approx(cont.steps[0].section[-1, 2], abs=1e-9)
     out = plot_portraits([('P-1-0-2', s)], tmp_path / 'p.png')
     assert 0 < out.stat().st_size < 300_000
+
+
+def test_command_line_defaults_are_the_library_defaults():
+    """The same continuation from the CLI and from the library (chaotic stretches are
+    sensitive to the last bit of a tolerance)."""
+    from capsule_ros.analysis.sec33_cli import _settings
+    from capsule_ros.cli import build_parser
+    for cmd in (['bifurcation', '--from', '0.005', '--to', '0.01', '--step', '0.001'],
+                ['critical-force', '--vary', 'folds.height', '0.001', '0.002', '0.001',
+                 '--csv', 'x.csv']):
+        assert _settings(build_parser().parse_args(cmd)) == ContinuationSettings()

@@ -41,13 +41,14 @@ def _add_excitation(p: argparse.ArgumentParser) -> None:
     p.add_argument('--x0', type=f._finite, default=0.0, metavar='X',
                    help='initial head-centre position x_c [m] (default 0)')
     p.add_argument('--rtol', type=f._positive, default=1e-6, help='integrator rtol (default 1e-6)')
+    p.add_argument('--atol', type=f._positive, default=1e-9, help='integrator atol (default 1e-9)')
 
 
 def _settings(args):
     from .sweep import ContinuationSettings
     return ContinuationSettings(frequency=args.frequency, duty=args.duty, n_periods=args.periods,
                                 n_record=args.record, x0=args.x0, rtol=args.rtol,
-                                atol=args.rtol * 1e-3)
+                                atol=args.atol)
 
 
 def cmd_bifurcation(args) -> int:
