@@ -30,6 +30,9 @@ import yaml
 
 __all__ = ['add_arguments', 'run', 'main', 'pick_domain_id', 'summarize']
 
+#: simulator parameters besides the physical ones (``--set`` accepts these too)
+SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
+                      'recorder_lead', 'wait_for_recorder', 'end_time', 'realtime_priority'}
 NODES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
@@ -106,8 +109,12 @@ def _default_config() -> Path:
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     from .config import parse_overrides
+    from .model.params import FOLD_KEYS, PARAMETER_SPECS, ParameterError
+    known = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS) | SIMULATOR_SETTINGS
     sim: dict[str, Any] = {}
     for name, value in parse_overrides(args.set).items():
+        if name not in known:
+            raise ParameterError(f'--set {name}: not a simulator parameter (known: {", ".join(sorted(known))})')
         sim[name] = [float(v) for v in value] if isinstance(value, list) else (
             float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
     if args.rtf is not None:

@@ -213,3 +213,11 @@ def test_launch_file_names_the_executables():
     tree = ast.parse(src)
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     assert {'simulator', 'coil_driver', 'recorder', 'capsule_simulator', 'capsule_recorder'} <= strings
+
+
+def test_launcher_refuses_unknown_set_and_picks_a_domain(capsys):
+    from capsule_ros import launcher
+    assert launcher.main(['--set', 'no.such=1']) == 2
+    assert 'no.such' in capsys.readouterr().err
+    d = launcher.pick_domain_id(10, 101)
+    assert 10 <= d <= 101
