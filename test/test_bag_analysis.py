@@ -385,3 +385,120 @@ def test_truncated_file_is_read_as_far_as_possible(tmp_path):
     head = tmp_path / 'head.mcap'
     head.write_bytes(data[:12])
     _refused(cli(str(head)), 'capsule/state')
+
+
+# ------------------------------------------------------------------ a recording of the real nodes
+REAL_END = 3.0        # s of simulation: 60 periods at 20 Hz, the last 20 are the steady state
+REAL_AMPLITUDE = 0.012
+
+
+@pytest.fixture(scope='module')
+def real_bag(tmp_path_factory) -> Path:
+    """simulator + coil driver + recorder (conftest helpers), as fast as possible, below crossing."""
+    from conftest import Probe, ros_env, start_node, wait_until
+
+    tmp = tmp_path_factory.mktemp('real')
+    bag = tmp / 'real.mcap'
+    domain = 10 + os.getpid() % 30
+    env = ros_env(domain)
+    probe = Probe('analysis_probe', domain_id=domain)
+    procs = []
+    try:
+        rec = start_node('recorder', log_dir=tmp / 'logs', env=env, params_file=None,
+                         params={'output': str(bag)})
+        procs.append(rec)
+        # the recorder is up (it records /parameter_events, where the simulator declares)
+        probe.wait_for_subscribers('/parameter_events', 1, timeout=60)
+        sim = start_node('simulator', log_dir=tmp / 'logs', env=env,
+                         params={'real_time_factor': 0.0, 'end_time': REAL_END,
+                                 'wait_for_recorder': True})
+        procs.append(sim)
+        procs.append(start_node('coil_driver', log_dir=tmp / 'logs', env=env,
+                                params={'amplitude': REAL_AMPLITUDE, 'frequency': 20.0,
+                                        'duty_cycle': 0.5}))
+        assert sim.wait(240) == 0, sim.output()
+        for p in reversed(procs[1:]):
+            p.stop()
+        assert rec.stop() == 0, rec.output()
+        wait_until(bag.exists, 5, 'the recording')
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
+    return bag
+
+
+def _rosbags_read(path: Path) -> dict[str, list]:
+    """The recording read with another library (rosbags), for independent checks."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    out: dict[str, list] = {}
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections
+                 if c.topic in ('/capsule/state', '/coil/force', '/capsule/impacts')]
+        for conn, _, raw in reader.messages(connections=conns):
+            out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return out
+
+
+def test_analysis_of_a_recording_of_the_real_nodes(real_bag, tmp_path):
+    from capsule_ros.config import load_capsule_params
+
+    rec = ba.load_recording(real_bag)
+    assert rec.truncated is None
+    params, source = ba.params_for(rec, REPO / 'config' / 'default.yaml')
+    ref = load_capsule_params(REPO / 'config' / 'default.yaml')
+    assert params.folds == ref.folds and params.L == ref.L and params.R == ref.R, source
+    s = ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                          coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
+
+    other = _rosbags_read(real_bag)
+    ns = 1_000_000_000
+    st = other['/capsule/state']
+    names = list(st[0].name)
+    t = np.array([m.header.stamp.sec + m.header.stamp.nanosec / ns for m in st])
+    col = {n: np.array([m.position[i] for m in st]) for i, n in enumerate(names)}
+    assert s.samples == len(st) == round(REAL_END * 1000) + 1
+    assert s.duration == pytest.approx(REAL_END)
+    assert s.distance == pytest.approx(col['x_c'][-1] - col['x_c'][0])
+    assert s.distance > 0
+    touch = np.flatnonzero(col['F_x'] != 0)
+    assert s.first_touch == (t[touch[0]] if touch.size else None)
+    fold = params.folds[0]
+    past = np.flatnonzero(col['x_c'] - params.L - params.R > fold.x_b + fold.w)
+    assert s.crossings[0] == (t[past[0]] if past.size else None)
+    # excitation as set on the coil driver
+    exc = s.excitation
+    assert exc.period == pytest.approx(0.05, abs=1e-9)
+    assert exc.amplitude == pytest.approx(REAL_AMPLITUDE)
+    assert exc.duty_cycle == pytest.approx(0.5, abs=1e-6)
+    # steady state: the last 20 periods; the section is the recorded state at t = kT
+    assert s.steady_starts.size == 21
+    assert s.steady_starts[-1] == pytest.approx(REAL_END)
+    idx = np.round(s.steady_starts * 1000).astype(int)
+    np.testing.assert_allclose(s.section[:, 0], col['x_r'][idx], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(s.section[:, 1], col['v_r'][idx], rtol=0, atol=1e-15)
+    # impacts per period from the events as another reader sees them
+    ev_t = {'front_impact_start': [], 'rear_impact_start': []}
+    for arr in other.get('/capsule/impacts', []):
+        for status in arr.status:
+            if status.name in ev_t:
+                ev_t[status.name].append(float({kv.key: kv.value for kv in status.values}['t']))
+    lo, hi = s.steady_starts[0], s.steady_starts[-1]
+    for name, per in (('front_impact_start', s.front_per_period),
+                      ('rear_impact_start', s.rear_per_period)):
+        n_in = sum(lo <= x < hi for x in ev_t[name])
+        assert per == pytest.approx(n_in / 20)
+    assert s.period is not None
+    if s.period.periodic:
+        assert s.period.m == pytest.approx(s.front_per_period * s.period.l)
+        assert s.period.n == pytest.approx(s.rear_per_period * s.period.l)
+        # the section really repeats after l periods
+        l = s.period.l
+        assert np.max(np.abs(s.section[l:, 1] - s.section[:-l, 1])) <= 1e-3 * np.ptp(
+            col['v_r'][idx[0]:idx[-1] + 1])
+
+    r = cli(str(real_bag), '--out', str(tmp_path / 'out'))
+    assert r.returncode == 0, r.stderr
+    assert f'period class: {s.period.label}' in r.stdout
+    assert len(list((tmp_path / 'out').glob('*.png'))) == 4

@@ -406,17 +406,20 @@ def load_recording(path: str | os.PathLike, extra_topics: Iterable[str] = ()) ->
     impacts: dict[str, list[float]] = {}
     impacts_seen = False
     events: list[Any] = []
-    counts: dict[str, int] = {}
     extras: dict[str, list] = {x: [] for x in extra}
-    log_lo = log_hi = None
     truncated = None
     renamed = False
+    from ..bag.reader import summary
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        info = summary(p)   # cheap next to decoding: types, counts, times of every topic
+    topics = {name: ts.type for name, ts in info.topics.items()}
+    counts = {name: ts.message_count for name, ts in info.topics.items() if ts.message_count}
+    log_lo, log_hi = info.start_ns, info.end_ns
+    wanted = [STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC, *extra]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
-        for topic, log_ns, msg in read_messages(p):
-            counts[topic] = counts.get(topic, 0) + 1
-            log_lo = log_ns if log_lo is None or log_ns < log_lo else log_lo
-            log_hi = log_ns if log_hi is None or log_ns > log_hi else log_hi
+        for topic, log_ns, msg in read_messages(p, topics=wanted):
             if topic in extras:
                 extras[topic].append((log_ns, msg))
             if isinstance(msg, (bytes, bytearray)):
@@ -449,7 +452,6 @@ def load_recording(path: str | os.PathLike, extra_topics: Iterable[str] = ()) ->
             truncated = str(w.message)
         elif 'cannot decode' not in str(w.message):
             warnings.warn(w.message, w.category)
-    topics = _topic_types(p)
     if names is None:
         seen = ', '.join(sorted(counts)) or 'none'
         raise BagAnalysisError(f'{p}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
@@ -477,15 +479,6 @@ def load_recording(path: str | os.PathLike, extra_topics: Iterable[str] = ()) ->
     if renamed:
         warnings.warn(f'{p}: {STATE_TOPIC} changed its list of names; later messages ignored')
     return rec
-
-
-def _topic_types(path: Path) -> dict[str, str]:
-    """Topic -> type of every channel in the readable part of the file."""
-    from ..bag.reader import summary
-
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore')
-        return {name: ts.type for name, ts in summary(path).topics.items()}
 
 
 def params_for(rec: Recording, config: str | os.PathLike | None) -> tuple[CapsuleParams, str]:
