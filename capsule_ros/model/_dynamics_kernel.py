@@ -46,6 +46,10 @@ ST_OK, ST_BAD_SAMPLES, ST_BAD_FORCING, ST_STEP_UNDERFLOW, ST_ZENO, ST_NONFINITE 
 # switching functions; each is written so that it "fires" when phi > 0
 # (or phi >= 0 for the inclusive ones), i.e. when the mode's condition breaks
 EV_FRONT_IN, EV_REAR_IN, EV_FRONT_OUT, EV_REAR_OUT, EV_STOP, EV_BREAK = 0, 1, 2, 3, 4, 5
+# the shell crosses a node of the map grid, where the interpolated F_x and gamma have a
+# kink: located and restarted from like a switch (not reported), so no accepted step
+# straddles a kink; steps are also planned to end just past the next node
+EV_NODE = 6
 
 # Dormand-Prince 5(4) (scipy.integrate.RK45 tableau)
 _C2, _C3, _C4, _C5 = 1 / 5, 3 / 10, 4 / 5, 8 / 9
@@ -109,6 +113,17 @@ def _cell(x, M):
 
 
 @njit(cache=True, error_model='numpy')
+def _cellidx(x, M):
+    """Grid cell of x: i for x in [x_i, x_i+1), -1 left of the grid, n - 1 right of it."""
+    u = (x - M[0]) * M[7]
+    if not (u >= 0.0):
+        return -1
+    if u >= M[2]:
+        return M[2]
+    return int(u)
+
+
+@njit(cache=True, error_model='numpy')
 def _t_reach(d, v, a):
     """Smallest tau > 0 with v tau + a tau^2 / 2 = d (inf if never)."""
     A = 0.5 * a
@@ -153,7 +168,7 @@ def _node_time(y, k1, s, M):
             i = float(nm1)
         if i >= 0.0:
             tau = min(tau, _t_reach(M[0] + i * M[1] - y[2], y[3], k1[3]))
-    return 1.01 * tau
+    return 1.001 * tau
 
 
 @njit(cache=True, error_model='numpy')
@@ -220,10 +235,12 @@ def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
 
 
 @njit(cache=True, error_model='numpy')
-def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M):
+def _phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg):
     """Switching function j at state y (fires when > 0, or >= 0 for the inclusive ones)."""
     if j == EV_STOP:
         return -s * y[3]
+    if j == EV_NODE:
+        return node_sg * (y[2] - node_x)
     if stuck:
         cg = cg_st
     else:
@@ -435,6 +452,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
 
     # mode from the state (eqs. 29, 30)
     zone = classify_zone(y[0], map_cosg(y[2], M), P)
+    cell = _cellidx(y[2], M)
     stuck, s = _friction_mode(y, zone, P, M)
     was_stuck = io[IO_STUCK] != 0.0
     if stuck and not was_stuck:
@@ -552,8 +570,11 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         q0 = q1 = q2 = q3 = (0.0, 0.0, 0.0, 0.0)
         j_best = -1
         t_best = t_new
+        node_x = 0.0
+        node_sg = 0.0
+        best_sg = 0.0
         y_best = ynew
-        for j in range(6):
+        for j in range(7):
             # zone switches; cos(gamma) lies in [cmin, 1], which rules most steps out cheaply
             if j == EV_FRONT_IN:
                 if zone != 0 or ynew[0] <= P[P_G1] * P[P_CMIN]:
@@ -570,9 +591,21 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
             elif j == EV_STOP:
                 if stuck or mug <= 0.0:
                     continue
+            elif j == EV_NODE:
+                if stuck:
+                    continue
+                c_new = _cellidx(ynew[2], M)
+                if c_new == cell:
+                    continue
+                if c_new > cell:
+                    node_sg = 1.0
+                    node_x = M[0] + (cell + 1) * M[1]
+                else:
+                    node_sg = -1.0
+                    node_x = M[0] + cell * M[1]
             elif not stuck:
                 continue
-            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M)
+            fb = _phi(j, ynew, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
             if not _fires(j, fb):
                 continue
             if not have_q:
@@ -583,7 +616,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                 have_q = True
             # bracket [ta, tb]: phi does not fire at ta, fires at tb
             ta = t
-            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M), 0.0)
+            fa = min(_phi(j, y, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg), 0.0)
             tb = t_new
             yb = ynew
             side = 0
@@ -598,7 +631,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                     if not (tm > ta and tm < tb):
                         tm = 0.5 * (ta + tb)
                 ym = _dense(t, hh, y, q0, q1, q2, q3, tm)
-                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M)
+                fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
                 if _fires(j, fm):
                     tb = tm
                     fb = fm
@@ -613,6 +646,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
                         fb *= 0.5
                     side = -1
             if j_best < 0 or tb < t_best:
+                best_sg = node_sg
                 j_best = j
                 t_best = tb
                 y_best = yb
@@ -655,7 +689,9 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         y = y_best
         if stuck:
             y = (y[0], y[1], y[2], 0.0)
-        if j_best == EV_FRONT_IN:
+        if j_best == EV_NODE:
+            cell += 1 if best_sg > 0.0 else -1   # tracked, not recomputed: rounding at the node
+        elif j_best == EV_FRONT_IN:
             zone = 1
             ev, nev = _record(ev, nev, t, K_FRONT_START, y)
         elif j_best == EV_REAR_IN:
