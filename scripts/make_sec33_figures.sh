@@ -20,7 +20,7 @@ BIF=(--from 0.005 --to 0.1 --step 0.0002 --paper-labels --quiet)
   --portrait 0.0068 --portrait 0.0188 --portrait 0.020 --portrait 0.0214
 "${CR[@]}" bifurcation --set 'folds.height=[0.0033]' "${BIF[@]}" \
   --csv "$CSV/fig10-h3.3.csv" --plot "$OUT/sec33-fig10-h3.3.png" \
-  --portrait 0.0074 --portrait 0.0114 --portrait 0.0158 --portrait 0.025
+  --portrait 0.0074 --portrait 0.0114 --portrait 0.0158 --portrait 0.025 --portrait 0.0278
 # Fig. 11: fold (half-)width w
 "${CR[@]}" critical-force --vary folds.half_width 0.001 0.005 0.00025 --paper-labels --quiet \
   --csv "$CSV/fig11a-width.csv" --plot "$OUT/sec33-fig11a-width.png"

@@ -5,12 +5,10 @@ import math
 import os
 import pickle
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import asdict
 
 import numpy as np
 import pytest
 
-from capsule_ros.analysis import sweep
 from capsule_ros.analysis.sweep import (ContinuationSettings, Task, continuation, critical_force,
                                         critical_force_task, critical_force_tasks,
                                         crossed_position, pd_grid, run_sweep, studied_fold,

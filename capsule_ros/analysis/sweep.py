@@ -27,13 +27,13 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import Executor, as_completed
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from ..model.params import CapsuleParams, Fold, ParameterError
-from .classify import IRREGULAR, MotionClass, classify, impacts_per_period
+from .classify import MotionClass, classify, impacts_per_period
 
 __all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'steady_series', 'crossed_position',
            'studied_fold', 'pd_grid', 'continuation', 'critical_force', 'critical_force_task',
@@ -121,13 +121,14 @@ def crossed_position(params: CapsuleParams, fold: Fold) -> float:
 
 
 def pd_grid(start: float, stop: float, step: float) -> np.ndarray:
-    """``start, start + step, ...`` up to ``stop`` inclusive (computed from the index)."""
+    """``start, start + step, ...`` up to ``stop`` inclusive (computed from the index and
+    rounded to 12 significant digits, so 0.2 mN steps give 0.0214, not 0.021400000000000002)."""
     if not step > 0:
-        raise ParameterError(f'P_d step must be > 0, got {step!r}')
+        raise ParameterError(f'step must be > 0, got {step!r}')
     if stop < start:
-        raise ParameterError(f'P_d end {stop!r} is below the start {start!r}')
+        raise ParameterError(f'end {stop!r} is below the start {start!r}')
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    return start + step * np.arange(n)
+    return np.array([float(f'{v:.12g}') for v in start + step * np.arange(n)])
 
 
 class _Runner:
