@@ -13,8 +13,9 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -35,18 +36,20 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('record', default_value='false', description='start capsule_recorder too'),
         DeclareLaunchArgument('output', default_value='', description='recorder output .mcap (empty: default name)'),
     ]
-    as_float = lambda name: PythonExpression(['float(', LaunchConfiguration(name), ')'])  # noqa: E731
+    def typed(name: str, kind: type) -> ParameterValue:
+        return ParameterValue(LaunchConfiguration(name), value_type=kind)
+
     simulator = Node(
         package='capsule_ros', executable='simulator', name='capsule_simulator', output='screen',
-        parameters=[params_file, {'real_time_factor': as_float('real_time_factor'),
-                                  'end_time': as_float('end_time'),
-                                  'wait_for_recorder': PythonExpression(["'", record, "' == 'true'"])}])
+        parameters=[params_file, {'real_time_factor': typed('real_time_factor', float),
+                                  'end_time': typed('end_time', float),
+                                  'wait_for_recorder': typed('record', bool)}])
     driver = Node(
         package='capsule_ros', executable='coil_driver', name='coil_driver', output='screen',
-        parameters=[params_file, {'amplitude': as_float('amplitude'), 'frequency': as_float('frequency'),
-                                  'duty_cycle': as_float('duty_cycle')}])
+        parameters=[params_file, {'amplitude': typed('amplitude', float), 'frequency': typed('frequency', float),
+                                  'duty_cycle': typed('duty_cycle', float)}])
     recorder = Node(
         package='capsule_ros', executable='recorder', name='capsule_recorder', output='screen',
-        parameters=[params_file, {'output': LaunchConfiguration('output')}],
+        parameters=[params_file, {'output': typed('output', str)}],
         condition=IfCondition(record))
     return LaunchDescription(args + [recorder, simulator, driver])
