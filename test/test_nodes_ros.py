@@ -250,6 +250,19 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
         assert not res.successful and res.reason, values
     assert probe.get_parameters('capsule_simulator', ['capsule.radius', 'publish_rate', 'contact_model']) == \
         [P.R, 1000.0, 'G']
+    # every parameter is described, the physical ones with their range
+    from rcl_interfaces.srv import DescribeParameters, ListParameters
+    from capsule_ros.model.params import PARAMETER_SPECS
+    names = list(probe.call(ListParameters, '/capsule_simulator/list_parameters').result.names)
+    descs = probe.call(DescribeParameters, '/capsule_simulator/describe_parameters',
+                       DescribeParameters.Request(names=names)).descriptors
+    by_name = {d.name: d for d in descs}
+    for name in names:
+        if name != 'use_sim_time':
+            assert by_name[name].description, name
+    for spec in PARAMETER_SPECS:
+        (rng,) = by_name[spec.name].floating_point_range
+        assert (rng.from_value, rng.to_value) == (spec.lo, spec.hi), spec.name
     assert sim.alive() and drv.alive()
     # good values take effect: a huge friction (mu G = 0.34 N) holds the shell; then a new rate
     n0 = len(st)
