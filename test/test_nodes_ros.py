@@ -320,3 +320,41 @@ def test_determinism_across_real_time_factors(launch):
         t, v = runs[rtf]
         assert np.array_equal(t1, t)
         assert np.array_equal(v1, v), f'states at real_time_factor {rtf} differ from 1'
+
+
+def test_frequency_change_starts_a_fresh_period(launch, probe):
+    """coil/frequency mid-run: the new wave starts at a period start of the old one, cleanly."""
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import Float64
+    force = probe.collect('coil/force', WrenchStamped, keep=lambda m: (stamp_ns(m), m.wrench.force.x))
+    st = state_collector(probe)
+    clk = clock_collector(probe)
+    probe.backpressure([st, clk])
+    start_sim(launch, probe, {'real_time_factor': 1.0, 'wait_for_recorder': True}, {'amplitude': 0.02})
+    clk.wait_for(lambda c: c and max(c) >= 300_000_000, 90, 'sim time 0.3 s')
+    pub = probe.publisher('coil/frequency', Float64)
+    wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/frequency matched')
+    pub.publish(Float64(data=10.0))
+    # wait for two full periods of the new wave
+    def new_periods(f):
+        falls = {t for t, v in f if v == 0.0}
+        return sum(1 for t, v in f if v == 0.02 and t + 50_000_000 in falls)
+
+    force.wait_for(lambda f: new_periods(f) > 3, 30, 'the 10 Hz wave')
+    f = sorted(set(force.snapshot()))
+    gaps = np.diff([t for t, _ in f])
+    old = np.flatnonzero(gaps == 25_000_000)
+    new = np.flatnonzero(gaps == 50_000_000)
+    assert len(old) and len(new)
+    switch = f[old[-1] + 1][0]                # first stamp of the new wave
+    assert switch % 50_000_000 == 0 and f[old[-1] + 1][1] == 0.02, 'starts at an old period start, rising'
+    assert old[-1] < new[0] and set(gaps[old[-1] + 1:]) == {50_000_000}, 'only the new wave afterwards'
+    assert [v for _, v in f[old[-1] + 1:]][:4] == [0.02, 0.0, 0.02, 0.0]
+    # the simulator applied exactly this schedule
+    states = sorted(st.snapshot())
+    stamps = np.array([t for t, _ in f])
+    for t, _, row in states[::13]:
+        if t < stamps[0]:
+            continue
+        k = np.searchsorted(stamps, t, side='right') - 1
+        assert row[I['F_e']] == f[k][1], t
