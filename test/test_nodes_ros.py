@@ -358,3 +358,32 @@ def test_frequency_change_starts_a_fresh_period(launch, probe):
             continue
         k = np.searchsorted(stamps, t, side='right') - 1
         assert row[I['F_e']] == f[k][1], t
+
+
+def test_plain_force_input_without_handshake(launch, probe):
+    """coil_sync false: a stamped-in-the-past force applies at once and is counted; a future one
+    applies exactly at its stamp."""
+    from geometry_msgs.msg import WrenchStamped
+    st = state_collector(probe)
+    clk = clock_collector(probe)
+    probe.backpressure([st, clk])
+    sim, _ = start_sim(launch, probe, {'real_time_factor': 1.0, 'coil_sync': False, 'wait_for_recorder': True},
+                       driver=False)
+    clk.wait_for(lambda c: c and max(c) >= 100_000_000, 90, 'sim time 0.1 s')
+    pub = probe.publisher('coil/force', WrenchStamped)
+    wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/force matched')
+    m = WrenchStamped()
+    m.wrench.force.x = 0.02            # stamp 0: in the past
+    pub.publish(m)
+    st.wait_for(lambda s: any(it[2][I['late_forces']] >= 1 for it in s), 30, 'late message counted')
+    on = next(it for it in sorted(st.snapshot()) if it[2][I['F_e']] == 0.02)
+    assert on[2][I['late_forces']] == 1 and on[0] >= 100_000_000
+    off_at = (max(clk.snapshot()) // 1_000_000 + 300) * 1_000_000   # a tick 0.3 s ahead
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(off_at, NS)
+    m.wrench.force.x = 0.0
+    pub.publish(m)
+    st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 30, 'past the off stamp')
+    rows = {t: row for t, _, row in st.snapshot()}
+    assert rows[off_at - 1_000_000][I['F_e']] == 0.02 and rows[off_at][I['F_e']] == 0.0
+    assert rows[off_at][I['late_forces']] == 1, 'a future stamp is not late'
+    assert 'applied at once' in sim.output()
