@@ -41,6 +41,9 @@ def ros_env() -> dict[str, str]:
     env['ROS_DOMAIN_ID'] = str(DOMAIN)
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.pop('ROS_LOCALHOST_ONLY', None)
+    # the recorder executable runs this source tree (no reinstall needed)
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO)] + [p for p in env.get('PYTHONPATH', '')
+                                                       .split(os.pathsep) if p])
     return env
 
 
@@ -139,8 +142,8 @@ def recorder_cmd() -> list[str]:
 
 
 def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
-             workdir: Path, poll: float = 0.001, depth: int = 10,
-             progress_period: float = 0.002) -> dict:
+             workdir: Path, poll: float = 0.0005, depth: int = 10,
+             progress_period: float = 0.002, extra: tuple[str, ...] = ()) -> dict:
     sys.path.insert(0, str(REPO))
     from capsule_ros.bag import summary
 
@@ -153,7 +156,8 @@ def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
     rec = subprocess.Popen(recorder_cmd() + ['--ros-args', '-p', f'output:={out}',
                                              '-p', f'topics_regex:={regex}',
                                              '-p', f'poll_period:={poll}',
-                                             '-p', f'progress_period:={progress_period}'],
+                                             '-p', f'progress_period:={progress_period}']
+                           + [a for e in extra for a in ('-p', e)],
                            env=env, stdout=log, stderr=subprocess.STDOUT,
                            stdin=subprocess.DEVNULL)
     try:
@@ -177,6 +181,21 @@ def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
     log.close()
     s = summary(out)
     written = {t: s.topics[t].message_count if t in s.topics else 0 for t in TOPICS}
+    # where the losses are: MCAP sequence = the publisher's sequence number (1, 2, ...)
+    from capsule_ros.bag import read_raw_messages
+    seqs: dict[str, list[int]] = {t: [] for t in TOPICS}
+    for m in read_raw_messages(out):
+        seqs.setdefault(m.topic, []).append(m.sequence)
+    head = middle = tail = 0
+    for t in TOPICS:
+        got = sorted(seqs[t])
+        if not got:
+            head += result['published_per_topic']
+            continue
+        head += got[0] - 1
+        middle += (got[-1] - got[0] + 1) - len(got)
+        tail += result['published_per_topic'] - got[-1]
+    result['lost_where'] = {'start': head, 'middle': middle, 'end': tail}
     m = re.search(r'received (\d+) messages, wrote (\d+)', text)
     result.update({
         'executor': executor, 'drain': drain, 'rate_steps': rate,
@@ -205,7 +224,7 @@ def main() -> None:
     ap.add_argument('--duration', type=float, default=5.0)
     ap.add_argument('--executors', nargs='*', default=['single'])
     ap.add_argument('--drain', type=int, nargs='*', default=[1000])
-    ap.add_argument('--poll', type=float, nargs='*', default=[0.001],
+    ap.add_argument('--poll', type=float, nargs='*', default=[0.0005],
                     help='recorder poll_period values (0 = a callback per message)')
     ap.add_argument('--lead', type=int, default=5)
     ap.add_argument('--no-backpressure', action='store_true')
@@ -213,6 +232,8 @@ def main() -> None:
                     help='publisher history depth (10 = the contract default QoS)')
     ap.add_argument('--progress-period', type=float, default=0.002)
     ap.add_argument('--repeat', type=int, default=1, help='runs per rate')
+    ap.add_argument('--param', action='append', default=[],
+                    help='extra recorder parameter, e.g. --param chunk_size:=4194304')
     args = ap.parse_args()
     if args.cmd == 'publish':
         print(json.dumps(publish(args.rate, args.duration, args.lead, args.period_ns,
@@ -227,22 +248,23 @@ def main() -> None:
           for depth in args.pub_depth:
             for drain in args.drain:
                 for poll in args.poll:
-                    tag = f'{executor:8s} {drain:5d} {poll:5.3f} {depth:5d}'
+                    tag = f'{executor:8s} {drain:5d} {poll:6.4f} {depth:5d}'
                     for rate in [r for r in args.rates for _ in range(args.repeat)]:
                         r = run_once(rate, args.duration, executor, drain, args.lead, Path(tmp),
-                                     poll, depth, args.progress_period)
+                                     poll, depth, args.progress_period, tuple(args.param))
                         lost = {t.split('/')[-1]: r['published_per_topic'] - n
                                 for t, n in r['written_per_topic'].items()
                                 if n != r['published_per_topic']}
+                        where = r['lost_where'] if r['lost'] else ''
                         print(f'{tag} {r["offered_msgs_per_s"]:14.0f} '
                               f'{r["messages"]:10d} {r["written"]:8d} {r["lost"]:5d} '
-                              f'{r["recorder_received"]} {lost or ""}', flush=True)
+                              f'{r["recorder_received"]} {where}', flush=True)
                         key = (executor, drain, poll, depth)
                         if r['lost'] == 0:
                             best[key] = max(best.get(key, 0.0), r['offered_msgs_per_s'])
                     if not args.no_backpressure:
                         r = run_once(0, args.duration, executor, drain, args.lead, Path(tmp),
-                                     poll, depth, args.progress_period)
+                                     poll, depth, args.progress_period, tuple(args.param))
                         print(f'{tag} back-pressure (lead {args.lead} steps): '
                               f'{r["offered_msgs_per_s"]:.0f} msg/s = '
                               f'{r["steps"] / r["elapsed"]:.0f} steps/s, published '

@@ -91,7 +91,6 @@ class Recorder(Node):
         self._paused = False
         self._closed = False
         self._last_clock: bytes | None = None
-        self._last_clock_ns = -1
         self._progress_sent: bytes | None = None
         self._progress_last_pub = 0
         self._drain = int(os.environ.get('CAPSULE_RECORDER_DRAIN', '1000'))
@@ -101,6 +100,7 @@ class Recorder(Node):
         output = self.get_parameter('output').value
         path = Path(output).expanduser() if output else default_output_path()
         try:
+            path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = SplitBagWriter(
                 path, max_bytes=self._max_bag_size,
                 max_duration_ns=int(self._max_bag_duration * 1e9),
@@ -128,7 +128,7 @@ class Recorder(Node):
         self._sub_node: Node | None = None
         if self._poll_period > 0:
             # Subscriptions live on a node no executor knows: nothing wakes up per message,
-            # the poll timer takes everything queued (one wait-set round trip per poll).
+            # the poll thread takes everything queued every poll_period s.
             self._sub_node = Node(f'{self.get_name()}_subscriptions',
                                   namespace=self.get_namespace(), context=self.context,
                                   use_global_arguments=False, enable_rosout=False,
@@ -208,7 +208,7 @@ class Recorder(Node):
                       'that may wait between two polls',
                       integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
                       read_only=True)
-        self._declare('poll_period', 0.001, 'seconds between polls of the subscriptions (all queued '
+        self._declare('poll_period', 0.0005, 'seconds between polls of the subscriptions (all queued '
                       'messages are taken per poll); 0 = a callback per message',
                       floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)],
                       read_only=True)
