@@ -226,3 +226,47 @@ def test_bad_parameters_are_refused_by_name(tmp_path, procs):
         assert proc.wait(30) == 2
         out = proc.output()
         assert word in out and 'Traceback' not in out, out
+
+
+def test_loop_over_a_truncated_file_and_rate_changes(tmp_path, probe, procs):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    from capsule_ros.bag import BagWriter, TopicInfo, read_raw_messages
+    full = tmp_path / 'full.mcap'
+    w = BagWriter(full)
+    ch = w.add_topic(TopicInfo('/rt/seq', 'std_msgs/msg/Float64'))
+    for k in range(400):
+        w.write(ch, LOG0 + k * 2_000_000, serialize_message(Float64(data=float(k))))
+        if k % 20 == 19:
+            w.flush()  # closed chunks survive a crash
+    w.close()
+    data = full.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:int(len(data) * 0.3)])
+    with pytest.warns(UserWarning, match='not closed properly'):
+        readable = [m.data for m in read_raw_messages(cut)]
+    k = len(readable)
+    assert 20 <= k < 400
+
+    seq = probe.collect('/rt/seq', Float64, qos=1000, keep=lambda m: m.data)
+    play = replay(tmp_path, cut, loop=True, start_paused=True, min_subscribers=1,
+                  publish_clock=False)
+    procs.append(play)
+    wait_until(lambda: seq.sub.get_publisher_count() >= 1, 30, 'the replay matched')
+    assert probe.call(Trigger, '/capsule_replay/resume').success
+    seq.wait_count(2 * k + 1, timeout=60)
+    got = seq.snapshot()
+    assert got[:2 * k + 1] == [float(i % k) for i in range(2 * k + 1)], (k, ' '.join(f'{g:g}' for g in got))
+    # rate: refused when not > 0 (the old value stays), accepted otherwise
+    res = probe.set_parameters('capsule_replay', {'rate': -1.0})
+    assert not res[0].successful
+    res = probe.set_parameters('capsule_replay', {'rate': 3.0})
+    assert res[0].successful
+    assert probe.get_parameters('capsule_replay', ['rate']) == [3.0]
+    assert play.alive()
+    assert play.stop() == 0
+    out = play.out_path.read_text() + play.err_path.read_text()  # output() needs open files
+    assert out.count('not closed properly') == 2, out  # at start-up and once while playing
+    assert 'not closed properly' in out and 'Traceback' not in out, out

@@ -172,6 +172,7 @@ class Replay(Node):
         self._stop = False
         self.finished = threading.Event()
         self.published = 0
+        self._truncation_said = False
         # bag-time clock: bag_now = anchor_bag + (wall - anchor_wall) * rate while playing
         self._anchor_bag: int | None = None
         self._anchor_wall = 0
@@ -273,9 +274,10 @@ class Replay(Node):
             if not self._stop:
                 self._drain()
                 self.get_logger().info(f'done: published {self.published} messages')
-        except Exception as exc:  # never die silently
-            self.get_logger().error(f'playing failed: {type(exc).__name__}: {exc}')
-            self.exit_code = 1
+        except Exception as exc:  # never die silently -- unless this is the shutdown (Ctrl-C)
+            if not self._stop and self.context.ok():
+                self.get_logger().error(f'playing failed: {type(exc).__name__}: {exc}')
+                self.exit_code = 1
         finally:
             self.finished.set()
 
@@ -296,7 +298,8 @@ class Replay(Node):
                 pubs[m.topic].publish(bytes(m.data))
                 self.published += 1
         for w in caught:
-            if issubclass(w.category, TruncatedBagWarning):
+            if issubclass(w.category, TruncatedBagWarning) and not self._truncation_said:
+                self._truncation_said = True
                 self.get_logger().warning(str(w.message))
 
     def _drain(self) -> None:
