@@ -502,3 +502,62 @@ def test_analysis_of_a_recording_of_the_real_nodes(real_bag, tmp_path):
     assert r.returncode == 0, r.stderr
     assert f'period class: {s.period.label}' in r.stdout
     assert len(list((tmp_path / 'out').glob('*.png'))) == 4
+
+
+# ------------------------------------------------------------------ split runs, resets
+def _copy(dst: Path, messages) -> Path:
+    """A file holding ``messages`` (RawBagMessage-like, with .topic .type .data .log_time_ns)."""
+    from capsule_ros.bag import BagWriter, TopicInfo
+    w = BagWriter(dst)
+    chans: dict[str, int] = {}
+    for m in messages:
+        if m.topic not in chans:
+            chans[m.topic] = w.add_topic(TopicInfo(m.topic, m.type))
+        w.write(chans[m.topic], m.log_time_ns, m.data)
+    w.close()
+    return dst
+
+
+def _same_summary(a: ba.Summary, b: ba.Summary) -> None:
+    assert (a.t0, a.t1, a.x0, a.x1, a.samples) == (b.t0, b.t1, b.x0, b.x1, b.samples)
+    assert a.crossings == b.crossings and a.first_touch == b.first_touch
+    assert a.period == b.period
+    np.testing.assert_array_equal(a.section, b.section)
+
+
+def _summarize(rec: ba.Recording) -> ba.Summary:
+    params, _ = ba.params_for(rec, None)
+    return ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                             coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
+
+
+def test_split_run_is_analysed_as_one(run_bag, tmp_path):
+    from capsule_ros.bag import read_raw_messages
+    msgs = list(read_raw_messages(run_bag))
+    half = len(msgs) // 2
+    d = tmp_path / 'split'
+    d.mkdir()
+    _copy(d / 'run_0.mcap', msgs[:half])
+    _copy(d / 'run_1.mcap', msgs[half:])
+    whole = _summarize(ba.load_recording(run_bag))
+    rec = ba.load_recording([d / 'run_0.mcap', d / 'run_1.mcap'])
+    _same_summary(_summarize(rec), whole)
+    assert len(rec.paths) == 2
+    for arg in (d, d / 'run.mcap'):   # the directory, or the stem of the split files
+        r = cli(str(arg))
+        assert r.returncode == 0, r.stderr
+        assert '1 more split file' in r.stdout and 'P-2-2-1' in r.stdout
+    (d / 'other.mcap').write_bytes((d / 'run_0.mcap').read_bytes())
+    _refused(cli(str(d)), 'not the split files of one run')
+
+
+def test_after_a_reset_only_the_last_run_counts(run_bag, tmp_path):
+    from capsule_ros.bag import read_raw_messages
+    msgs = list(read_raw_messages(run_bag))
+    span = msgs[-1].log_time_ns - msgs[0].log_time_ns + 1_000_000
+    # a first run of 0.6 s that is reset, then the whole run again (log times go on)
+    aborted = [m for m in msgs if m.log_time_ns - msgs[0].log_time_ns < 600_000_000]
+    again = [m._replace(log_time_ns=m.log_time_ns + span) for m in msgs]
+    rec = ba.load_recording(_copy(tmp_path / 'reset.mcap', aborted + again))
+    assert any('reset' in n for n in rec.notes)
+    _same_summary(_summarize(rec), _summarize(ba.load_recording(run_bag)))

@@ -379,105 +379,133 @@ class Recording:
     wall_duration: float               #: log time span of all messages [s]
     truncated: str | None              #: why reading stopped early (None: complete)
     messages: dict[str, list] = field(default_factory=dict)  #: (log_ns, msg) of extra topics
+    paths: list[Path] = field(default_factory=list)          #: files read (split runs: several)
+    notes: list[str] = field(default_factory=list)
 
 
 def _norm(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
 
 
-def load_recording(path: str | os.PathLike, extra_topics: Iterable[str] = ()) -> Recording:
-    """Read the analysis topics (and ``extra_topics``, kept as decoded messages) of one file.
+def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
+                   extra_topics: Iterable[str] = ()) -> Recording:
+    """Read the analysis topics (and ``extra_topics``, kept as decoded messages).
 
-    Raises :class:`capsule_ros.bag.NotMcapError` (not MCAP, empty) or
-    :class:`BagAnalysisError` (no ``capsule/state`` or it lacks quantities).
-    A truncated file is read as far as it goes; ``truncated`` says where it stopped.
+    ``path``: one file, or the files of one split run in order (``run_0.mcap``,
+    ``run_1.mcap`` ...).  Raises :class:`capsule_ros.bag.NotMcapError` (not MCAP,
+    empty) or :class:`BagAnalysisError` (no ``capsule/state`` or it lacks
+    quantities).  A truncated file is read as far as it goes (``truncated`` says
+    where it stopped).  When the simulator was reset (its stamps go back), only
+    the run after the last reset is kept (``notes`` says so).
     """
-    from ..bag.reader import TruncatedBagWarning, read_messages
+    from ..bag.reader import TruncatedBagWarning, read_messages, summary
 
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f'{p} does not exist')
+    paths = [Path(path)] if isinstance(path, (str, os.PathLike)) else [Path(x) for x in path]
+    if not paths:
+        raise FileNotFoundError('no recording given')
+    for p in paths:
+        if not p.exists():
+            raise FileNotFoundError(f'{p} does not exist')
     extra = {_norm(x) for x in extra_topics}
-    t_ns: list[int] = []
+    st_t: list[int] = []
+    st_log: list[int] = []
     rows: list[Sequence[float]] = []
     names: tuple[str, ...] | None = None
-    coil_t: list[int] = []
-    coil_f: list[float] = []
-    impacts: dict[str, list[float]] = {}
-    impacts_seen = False
+    coil: list[tuple[int, int, float]] = []          # (log, stamp, F_e)
+    impacts: list[tuple[int, str, float]] = []       # (log, name, t)
     events: list[Any] = []
     extras: dict[str, list] = {x: [] for x in extra}
-    truncated = None
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    log_lo = log_hi = None
+    truncated = []
     renamed = False
-    from ..bag.reader import summary
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore')
-        info = summary(p)   # cheap next to decoding: types, counts, times of every topic
-    topics = {name: ts.type for name, ts in info.topics.items()}
-    counts = {name: ts.message_count for name, ts in info.topics.items() if ts.message_count}
-    log_lo, log_hi = info.start_ns, info.end_ns
     wanted = [STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC, *extra]
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter('always')
-        for topic, log_ns, msg in read_messages(p, topics=wanted):
-            if topic in extras:
-                extras[topic].append((log_ns, msg))
-            if isinstance(msg, (bytes, bytearray)):
-                continue
-            if topic == STATE_TOPIC:
-                n = tuple(msg.name)
-                if names is None:
-                    names = n
-                elif n != names:
-                    renamed = True
+    for p in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            info = summary(p)   # cheap next to decoding: types, counts, times of every topic
+        for name, ts in info.topics.items():
+            topics.setdefault(name, ts.type)
+            if ts.message_count:
+                counts[name] = counts.get(name, 0) + ts.message_count
+        if info.start_ns is not None:
+            log_lo = info.start_ns if log_lo is None else min(log_lo, info.start_ns)
+            log_hi = info.end_ns if log_hi is None else max(log_hi, info.end_ns)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
+            for topic, log_ns, msg in read_messages(p, topics=wanted):
+                if topic in extras:
+                    extras[topic].append((log_ns, msg))
+                if isinstance(msg, (bytes, bytearray)):
                     continue
-                t_ns.append(_stamp(msg.header))
-                rows.append(msg.position)
-            elif topic == COIL_TOPIC:
-                coil_t.append(_stamp(msg.header))
-                coil_f.append(float(msg.wrench.force.x))
-            elif topic == IMPACTS_TOPIC:
-                impacts_seen = True
-                for st in msg.status:
-                    vals = {kv.key: kv.value for kv in st.values}
-                    try:
-                        te = float(vals['t'])
-                    except (KeyError, ValueError):
-                        te = _stamp(msg.header) * 1e-9
-                    impacts.setdefault(st.name, []).append(te)
-            elif topic == PARAM_EVENTS_TOPIC:
-                events.append(msg)
-    for w in caught:
-        if issubclass(w.category, TruncatedBagWarning):
-            truncated = str(w.message)
-        elif 'cannot decode' not in str(w.message):
-            warnings.warn(w.message, w.category)
+                if topic == STATE_TOPIC:
+                    n = tuple(msg.name)
+                    if names is None:
+                        names = n
+                    elif n != names:
+                        renamed = True
+                        continue
+                    st_t.append(_stamp(msg.header))
+                    st_log.append(log_ns)
+                    rows.append(msg.position)
+                elif topic == COIL_TOPIC:
+                    coil.append((log_ns, _stamp(msg.header), float(msg.wrench.force.x)))
+                elif topic == IMPACTS_TOPIC:
+                    for status in msg.status:
+                        vals = {kv.key: kv.value for kv in status.values}
+                        try:
+                            te = float(vals['t'])
+                        except (KeyError, ValueError):
+                            te = _stamp(msg.header) * 1e-9
+                        impacts.append((log_ns, status.name, te))
+                elif topic == PARAM_EVENTS_TOPIC:
+                    events.append(msg)
+        for w in caught:
+            if issubclass(w.category, TruncatedBagWarning):
+                truncated.append(str(w.message))
+            elif 'cannot decode' not in str(w.message):
+                warnings.warn(w.message, w.category)
+    where = paths[0] if len(paths) == 1 else f'{paths[0]} (+{len(paths) - 1} split files)'
     if names is None:
         seen = ', '.join(sorted(counts)) or 'none'
-        raise BagAnalysisError(f'{p}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
+        raise BagAnalysisError(f'{where}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
                                f'capsule_simulator) to analyse; topics with messages: {seen}')
     missing = [k for k in REQUIRED_STATE if k not in names]
     if missing:
-        raise BagAnalysisError(f'{p}: {STATE_TOPIC} lacks the quantities {", ".join(missing)} '
-                               f'(it names {", ".join(names)})')
+        raise BagAnalysisError(f'{where}: {STATE_TOPIC} lacks the quantities '
+                               f'{", ".join(missing)} (it names {", ".join(names)})')
     width = len(names)
-    good = [(tn, r) for tn, r in zip(t_ns, rows) if len(r) == width]
-    t = np.asarray([tn for tn, _ in good], dtype=np.int64)
-    arr = np.array([r for _, r in good], dtype=float).reshape(-1, width)
+    keep = [i for i, r in enumerate(rows) if len(r) == width]
+    t = np.asarray([st_t[i] for i in keep], dtype=np.int64)
+    logs = np.asarray([st_log[i] for i in keep], dtype=np.int64)
+    arr = np.array([rows[i] for i in keep], dtype=float).reshape(-1, width)
+    notes = []
+    back = np.flatnonzero(np.diff(t) < 0) + 1 if t.size > 1 else np.empty(0, dtype=int)
+    since_log = None
+    if back.size:
+        r = int(back[-1])
+        since_log = int(logs[r - 1])
+        notes.append(f'the simulation time went back {back.size} time(s) (reset); analysed the '
+                     f'run after the last one ({t.size - r} of {t.size} samples)')
+        t, arr = t[r:], arr[r:]
     order = np.argsort(t, kind='stable')
-    t_s = t[order] * 1e-9
-    arr = arr[order]
-    state = {n: arr[:, i] for i, n in enumerate(names)}
+    t, arr = t[order], arr[order]
+    coil_kept = [c for c in coil if since_log is None or c[0] > since_log]
+    imp: dict[str, list[float]] = {}
+    for log_ns, name, te in impacts:
+        if since_log is None or log_ns > since_log:
+            imp.setdefault(name, []).append(te)
     rec = Recording(
-        path=p, t=t_s, state=state,
-        coil_t=np.asarray(coil_t, dtype=np.int64) * 1e-9, coil_f=np.asarray(coil_f, dtype=float),
-        impacts={k: np.asarray(v) for k, v in impacts.items()} if impacts_seen or
-        IMPACTS_TOPIC in topics else None,
+        path=paths[0], t=t * 1e-9, state={n: arr[:, i] for i, n in enumerate(names)},
+        coil_t=np.asarray([c[1] for c in coil_kept], dtype=np.int64) * 1e-9,
+        coil_f=np.asarray([c[2] for c in coil_kept], dtype=float),
+        impacts={k: np.asarray(v) for k, v in imp.items()} if IMPACTS_TOPIC in topics else None,
         sim_params=params_from_events(events), topics=topics, counts=counts,
         wall_duration=((log_hi - log_lo) * 1e-9) if log_lo is not None else 0.0,
-        truncated=truncated, messages=extras)
+        truncated='; '.join(truncated) or None, messages=extras, paths=paths, notes=notes)
     if renamed:
-        warnings.warn(f'{p}: {STATE_TOPIC} changed its list of names; later messages ignored')
+        warnings.warn(f'{where}: {STATE_TOPIC} changed its list of names; later messages ignored')
     return rec
 
 
@@ -574,7 +602,8 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
     """Human-readable summary (what ``capsule-ros analyze`` prints)."""
     lines = []
     if rec is not None:
-        lines.append(f'recording: {rec.path} ({sum(rec.counts.values())} messages on '
+        files = '' if len(rec.paths) <= 1 else f' and {len(rec.paths) - 1} more split file(s)'
+        lines.append(f'recording: {rec.path}{files} ({sum(rec.counts.values())} messages on '
                      f'{len(rec.counts)} topics, {rec.wall_duration:.3f} s wall time)')
         if rec.truncated:
             lines.append(f'WARNING: file truncated (not closed properly); analysed what was '
@@ -610,6 +639,6 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
     if s.front_per_period is not None:
         lines.append(f'impacts per period: front {s.front_per_period:.3f}, '
                      f'rear {s.rear_per_period:.3f}')
-    for note in s.notes:
+    for note in (rec.notes if rec is not None else []) + s.notes:
         lines.append(f'note: {note}')
     return '\n'.join(lines)

@@ -37,7 +37,9 @@ def register(subparsers) -> None:
                     'duration, distance, speed, first contact, fold crossings, the steady-state '
                     'period class P-l-m-n and impacts per period. A file cut short by a crash '
                     'is analysed as far as it is readable.')
-    p.add_argument('bag', metavar='RUN.mcap', help='the recording (or a directory holding one .mcap)')
+    p.add_argument('bag', metavar='RUN.mcap',
+                   help='the recording; a split run: run.mcap for run_0.mcap, run_1.mcap ..., '
+                        'or their directory')
     p.add_argument('--out', metavar='DIR', help='write the plots (PNG) and CSV files here')
     p.add_argument('--config', metavar='FILE',
                    help='parameters file for the folds, L and R when the recording lacks the '
@@ -55,17 +57,31 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_analyze)
 
 
-def resolve_bag(path: str | Path) -> Path:
-    """The file to read: ``path`` itself, or the single ``.mcap`` in a directory."""
+def resolve_bag(path: str | Path) -> list[Path]:
+    """The files to read: ``path``; the ``.mcap`` of a directory (one file or the files of one
+    split run); or, when ``path`` does not exist, its split files ``<stem>_<n>.mcap``."""
+    import re
+
+    from ..bag.writer import split_paths
+
     p = Path(path)
     if p.is_dir():
         found = sorted(p.glob('*.mcap'))
-        if len(found) != 1:
-            raise ValueError(f'{p} is a directory with {len(found)} .mcap files; name one')
-        return found[0]
-    if not p.exists():
-        raise FileNotFoundError(f'{p} does not exist')
-    return p
+        if len(found) == 1:
+            return found
+        stems = {re.sub(r'_\d+\.mcap$', '', f.name) for f in found}
+        if len(found) > 1 and len(stems) == 1:
+            split = split_paths(p / (stems.pop() + '.mcap'))
+            if len(split) == len(found):
+                return split
+        raise ValueError(f'{p} is a directory with {len(found)} .mcap files that are not the '
+                         'split files of one run; name the file')
+    if p.exists():
+        return [p]
+    split = split_paths(p)
+    if split:
+        return split
+    raise FileNotFoundError(f'{p} does not exist')
 
 
 def cmd_analyze(args) -> int:
@@ -76,8 +92,9 @@ def cmd_analyze(args) -> int:
     if topics and not args.out:
         raise ValueError('--csv-topics needs --out DIR')
     try:
-        bag = resolve_bag(args.bag)
-        rec = load_recording(bag, extra_topics=topics)
+        bags = resolve_bag(args.bag)
+        bag = bags[0]
+        rec = load_recording(bags, extra_topics=topics)
     except PermissionError as exc:
         raise ValueError(f'cannot read {args.bag}: {exc}') from None
     missing = [t for t in topics if not rec.messages.get(t)]
