@@ -383,6 +383,7 @@ class Simulator(Node):
                     self._pending_events.clear()
                     self._progress_ns = -1
                     self._progress_seen = time.monotonic()
+                    self._published_ns = -1
                     chunk = None
                     need_initial = True
                     self._reset_req = False
