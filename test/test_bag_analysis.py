@@ -561,3 +561,22 @@ def test_after_a_reset_only_the_last_run_counts(run_bag, tmp_path):
     rec = ba.load_recording(_copy(tmp_path / 'reset.mcap', aborted + again))
     assert any('reset' in n for n in rec.notes)
     _same_summary(_summarize(rec), _summarize(ba.load_recording(run_bag)))
+
+
+def test_analysis_needs_no_ros(run_bag, tmp_path):
+    """The analysis runs with every ROS package made unimportable."""
+    code = ('import sys\n'
+            'class Block:\n'
+            '    def find_spec(self, name, path=None, target=None):\n'
+            '        if name.split(".")[0] in ("rclpy", "rosidl_runtime_py", "rcl_interfaces",\n'
+            '                                  "sensor_msgs", "std_msgs", "geometry_msgs"):\n'
+            '            raise ImportError("no ROS here: " + name)\n'
+            'sys.meta_path.insert(0, Block())\n'
+            'from capsule_ros.cli import main\n'
+            f'sys.exit(main(["analyze", {str(run_bag)!r}, "--out", {str(tmp_path)!r},\n'
+            '                "--csv-topics", "capsule/state"]))\n')
+    env = dict(os.environ, PYTHONPATH=str(REPO), MPLBACKEND='Agg')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, env=env,
+                       cwd=str(REPO), timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert 'P-2-2-1' in r.stdout and (tmp_path / 'capsule_state.csv').is_file()

@@ -270,3 +270,51 @@ def test_loop_over_a_truncated_file_and_rate_changes(tmp_path, probe, procs):
     out = play.out_path.read_text() + play.err_path.read_text()  # output() needs open files
     assert out.count('not closed properly') == 2, out  # at start-up and once while playing
     assert 'not closed properly' in out and 'Traceback' not in out, out
+
+
+def test_publishers_offer_the_recorded_qos(tmp_path, probe, procs):
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+
+    from capsule_ros.bag import BagWriter, TopicInfo, qos_profiles_yaml
+    inf = {'sec': 9223372036, 'nsec': 854775807}
+
+    def offer(reliability: str, durability: str, depth: int) -> dict:
+        return {'history': 'keep_last', 'depth': depth, 'reliability': reliability,
+                'durability': durability, 'deadline': inf, 'lifespan': inf,
+                'liveliness': 'automatic', 'liveliness_lease_duration': inf,
+                'avoid_ros_namespace_conventions': False}
+
+    bag = tmp_path / 'qos.mcap'
+    w = BagWriter(bag)
+    latched = w.add_topic(TopicInfo('/rt/latched', 'std_msgs/msg/Float64',
+                                    qos_profiles_yaml([offer('reliable', 'transient_local', 1)])))
+    best = w.add_topic(TopicInfo('/rt/best', 'std_msgs/msg/Float64',
+                                 qos_profiles_yaml([offer('best_effort', 'volatile', 5)])))
+    plain = w.add_topic(TopicInfo('/rt/plain', 'std_msgs/msg/Float64'))
+    for k in range(3):
+        for ch in (latched, best, plain):
+            w.write(ch, LOG0 + k * 1_000_000, serialize_message(Float64(data=float(k))))
+    w.close()
+    play = replay(tmp_path, bag, exit_at_end=False, publish_clock=False)
+    procs.append(play)
+    for topic in ('/rt/latched', '/rt/best', '/rt/plain'):
+        probe.wait_for_publishers(topic, 1, timeout=30)
+    qos = {t: probe.node.get_publishers_info_by_topic(t)[0].qos_profile
+           for t in ('/rt/latched', '/rt/best', '/rt/plain')}
+    assert qos['/rt/latched'].durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert qos['/rt/latched'].reliability == ReliabilityPolicy.RELIABLE
+    assert qos['/rt/best'].reliability == ReliabilityPolicy.BEST_EFFORT
+    assert qos['/rt/best'].durability == DurabilityPolicy.VOLATILE
+    assert qos['/rt/plain'].reliability == ReliabilityPolicy.RELIABLE   # default QoS
+    assert qos['/rt/plain'].durability == DurabilityPolicy.VOLATILE
+    # a late transient-local subscriber gets the last latched message (recorded depth 1)
+    wait_until(lambda: 'done: published 9 messages' in play.output(), 30, 'the end of the file')
+    from rclpy.qos import QoSProfile
+    late = probe.collect('/rt/latched', Float64, keep=lambda m: m.data,
+                         qos=QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    wait_until(lambda: probe.node.count_subscribers('/rt/latched') >= 1, 30, 'late subscriber')
+    late.wait_for(lambda items: 2.0 in items, 30, 'the latched message')
+    assert late.snapshot() == [2.0]
+    assert play.alive()   # exit_at_end false: still up after the end
