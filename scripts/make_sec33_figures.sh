@@ -14,6 +14,9 @@ BIF=(--from 0.005 --to 0.1 --step 0.0002 --paper-labels --quiet)
 # Fig. 8a: critical force against the fold height
 "${CR[@]}" critical-force --vary folds.height 0.001 0.0033 0.0001 --paper-labels --quiet \
   --csv "$CSV/fig8a-height.csv" --plot "$OUT/sec33-fig8a-height.png"
+# Fig. 8b/c: under and over the boundary for the Table 1 fold (h = 1.67 mm)
+"${CR[@]}" bifurcation "${BIF[@]}" --csv "$CSV/fig8-h1.67.csv" --plot "$OUT/sec33-fig8-h1.67.png" \
+  --crossing-plot "$OUT/sec33-fig8bc-h1.67.png"
 # Figs. 9 and 10: bifurcation diagrams for h = 1.3 mm and 3.3 mm, with portraits (9b-e, 10b-n)
 "${CR[@]}" bifurcation --set 'folds.height=[0.0013]' "${BIF[@]}" \
   --csv "$CSV/fig9-h1.3.csv" --plot "$OUT/sec33-fig9-h1.3.png" \

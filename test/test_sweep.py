@@ -151,6 +151,12 @@ def test_continuation_is_forward_and_stops_at_the_crossing():
     assert last.crossed and last.P_d == cont.critical and last.x_c > crossed_position(p, p.folds[0])
     assert before and not any(s.crossed for s in before)
     assert cont.before_crossing is before[-1]
+    # the crossing run, densely sampled from the state the continuation handed over to it
+    from capsule_ros.analysis.sweep import crossing_series
+    over = crossing_series(p, before[-1], cont.critical, st)
+    assert over['t'][0] == before[-1].end_state.t and math.isfinite(over['crossed_at'])
+    assert over['x_c'][-1] > crossed_position(p, p.folds[0])
+    assert np.all(over['x_c'][over['t'] < over['crossed_at']] <= crossed_position(p, p.folds[0]))
     T = st.period
     for k, s in enumerate(before):   # step k records periods 300 k + 280 .. 300 (k + 1)
         assert s.section[0, 0] == pytest.approx((300 * k + 280) * T)
@@ -189,7 +195,8 @@ def _main(*args):
 def test_bifurcation_command_writes_csv_and_plot(tmp_path, capsys):
     code = _main('bifurcation', '--set', 'folds.height=[0.0013]', '--from', '0.015',
                  '--to', '0.03', '--step', '0.0004', '--csv', str(tmp_path / 'b.csv'),
-                 '--plot', str(tmp_path / 'b.png'), '--quiet')
+                 '--plot', str(tmp_path / 'b.png'), '--quiet',
+                 '--crossing-plot', str(tmp_path / 'x.png'))
     assert code == 0
     out = capsys.readouterr().out
     assert 'crossed at P_d' in out
@@ -202,6 +209,7 @@ def test_bifurcation_command_writes_csv_and_plot(tmp_path, capsys):
     for pd in pds[:-1]:
         assert sum(float(r['P_d']) == pd for r in rows) == 21
     assert 0 < (tmp_path / 'b.png').stat().st_size < 300_000
+    assert 0 < (tmp_path / 'x.png').stat().st_size < 300_000
 
 
 def test_critical_force_command_in_parallel(tmp_path, capsys):

@@ -113,6 +113,20 @@ def cmd_bifurcation(args) -> int:
         out = args.portrait_plot or (str(Path(args.plot).with_suffix('')) + '-portraits.png'
                                      if args.plot else 'portraits.png')
         print(f'wrote {plot_portraits(items, out)}')
+    if args.crossing_plot:
+        from .sec33_plots import plot_crossing
+        from .sweep import crossing_series, steady_series
+        before = cont.before_crossing
+        if cont.critical is None or before is None:
+            raise ParameterError('--crossing-plot: no crossing after a steady motion in the range')
+        lab = paper_label(before.label) if args.paper_labels else before.label
+        under = steady_series(params, before, settings, n_periods=20, samples_per_period=40,
+                              rmap=rmap)
+        over = crossing_series(params, before, cont.critical, settings, rmap=rmap)
+        out = plot_crossing((f'under: P_d = {before.P_d * 1e3:.4g} mN ({lab}), steady', under),
+                            (f'over: P_d = {cont.critical * 1e3:.4g} mN, crossing', over),
+                            crossed_position(params, fold), args.crossing_plot)
+        print(f'wrote {out}')
     if args.plot:
         fold_txt = f'h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm'
         title = (f'{fold_txt}, E = {params.E * 1e-3:g} kPa, H = {params.H * 1e3:g} mm; '
@@ -209,6 +223,9 @@ def register(sub) -> None:
                         'P_d nearest PD [N] (repeatable; Figs. 9b-e)')
     p.add_argument('--portrait-plot', metavar='OUT.png',
                    help='file of the --portrait figure (default: <plot>-portraits.png)')
+    p.add_argument('--crossing-plot', metavar='OUT.png',
+                   help='x_c, x_m against t just under the critical force (steady) and at it '
+                        '(the crossing run) (Fig. 8b/c)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     p.set_defaults(func=cmd_bifurcation)
 

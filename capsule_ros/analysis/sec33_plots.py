@@ -10,7 +10,8 @@ import numpy as np
 from .classify import FAMILY_COLOURS, family_of_label, paper_label
 from .sweep import Continuation
 
-__all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_portraits', 'axis_unit']
+__all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_portraits', 'plot_crossing',
+           'axis_unit']
 
 #: how a dotted parameter is drawn: (factor from SI, axis label)
 _UNITS = {
@@ -138,3 +139,24 @@ def plot_portraits(items: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: 
     axes[-1][0].set_xlabel('time [s] (steady state, from the end of the run)')
     axes[-1][1].set_xlabel('$x_r$ [mm]')
     return _save(fig, path, dpi=80)
+
+
+def plot_crossing(under: tuple[str, Mapping[str, np.ndarray]],
+                  over: tuple[str, Mapping[str, np.ndarray]], x_cross: float,
+                  path: str | Path) -> Path:
+    """Fig. 8b/c: x_c (red) and x_m (blue) against t under the boundary (the steady motion at
+    the last P_d that did not cross) and over it (the run that crosses); dashed: the
+    crossing position of x_c."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for ax, (title, s) in zip(axes, (under, over)):
+        t = np.asarray(s['t'])
+        ax.plot(t - t[0], np.asarray(s['x_c']) * 1e3, color='tab:red', lw=1.0, label='$x_c$')
+        ax.plot(t - t[0], np.asarray(s['x_m']) * 1e3, color='tab:blue', lw=0.7, label='$x_m$')
+        ax.axhline(x_cross * 1e3, color='k', ls='--', lw=0.7, label='crossed')
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel('time [s]')
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel('displacement [mm]')
+    axes[0].legend(fontsize=7)
+    return _save(fig, path, dpi=90)

@@ -35,7 +35,7 @@ import numpy as np
 from ..model.params import CapsuleParams, Fold, ParameterError
 from .classify import MotionClass, classify, impacts_per_period
 
-__all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'steady_series', 'crossed_position',
+__all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'steady_series', 'crossing_series', 'crossed_position',
            'studied_fold', 'pd_grid', 'continuation', 'critical_force', 'critical_force_task',
            'run_sweep', 'vary_params', 'CALIBRATED_FREQUENCY', 'CALIBRATED_DUTY']
 
@@ -246,6 +246,45 @@ def steady_series(params: CapsuleParams, step: StepResult, settings: Continuatio
     s = res.samples
     return {'t': s[:, 0], 'x_m': s[:, 1], 'v_m': s[:, 2], 'x_c': s[:, 3], 'v_c': s[:, 4],
             'x_r': s[:, 1] - s[:, 3], 'v_r': s[:, 2] - s[:, 4]}
+
+
+def crossing_series(params: CapsuleParams, start: StepResult, P_d: float,
+                    settings: ContinuationSettings, samples_per_period: int = 40,
+                    after: int = 5, rmap=None) -> dict[str, np.ndarray]:
+    """Dense time series of the run at ``P_d`` from the end state of ``start`` (the step
+    before it in the continuation), up to ``after`` periods past the crossing or
+    ``settings.n_periods`` periods (Fig. 8b/c). Keys as :func:`steady_series`, plus
+    ``crossed_at`` (time of the first sample past the crossing position, or NaN)."""
+    from ..mapcache import load_or_build
+    from ..model.dynamics import Dynamics
+    if start.end_state is None:
+        raise ValueError('the step has no end state')
+    rmap = rmap if rmap is not None else load_or_build(params, model='G')
+    dyn = Dynamics(params, rmap, rtol=settings.rtol, atol=settings.atol)
+    x_cross = crossed_position(params, studied_fold(params, settings.x0))
+    T, D = settings.period, settings.duty
+    n0 = int(round(start.end_state.t / T))
+    state, parts, crossed_at, n = start.end_state, [], math.nan, 0
+    while n < settings.n_periods:
+        k = np.arange(n0 + n, n0 + n + 2, dtype=np.float64)
+        forcing = np.empty((4, 2))
+        forcing[0::2, 0], forcing[0::2, 1] = k * T, P_d
+        forcing[1::2, 0], forcing[1::2, 1] = (k + D) * T, 0.0
+        t = (n0 + n + np.arange(samples_per_period + 1) / samples_per_period) * T
+        t[0] = state.t
+        res = dyn.advance(state, (n0 + n + 1) * T, forcing, t)
+        state = res.state
+        parts.append(res.samples if not parts else res.samples[1:])
+        n += 1
+        if math.isnan(crossed_at):
+            hit = np.nonzero(res.samples[:, 3] > x_cross)[0]
+            if hit.size:
+                crossed_at = float(res.samples[hit[0], 0])
+        elif state.t >= crossed_at + after * T:
+            break
+    s = np.concatenate(parts)
+    return {'t': s[:, 0], 'x_m': s[:, 1], 'v_m': s[:, 2], 'x_c': s[:, 3], 'v_c': s[:, 4],
+            'x_r': s[:, 1] - s[:, 3], 'v_r': s[:, 2] - s[:, 4], 'crossed_at': crossed_at}
 
 
 def continuation(params: CapsuleParams, pd_values: Iterable[float],
