@@ -261,3 +261,10 @@ def test_command_line_defaults_are_the_library_defaults():
                 ['critical-force', '--vary', 'folds.height', '0.001', '0.002', '0.001',
                  '--csv', 'x.csv']):
         assert _settings(build_parser().parse_args(cmd)) == ContinuationSettings()
+
+
+def test_sweep_varies_the_studied_fold():
+    two = CapsuleParams(folds=(Fold(12.66e-3, 1e-3, 1e-3), Fold(62.66e-3, 2e-3, 1e-3)))
+    tasks = critical_force_tasks(two.to_flat(), 'folds.height', [3e-3],
+                                 ContinuationSettings(x0=40e-3), 5e-3, 6e-3, 1e-3)
+    assert tasks[0].args[0]['folds.height'] == [1e-3, 3e-3]

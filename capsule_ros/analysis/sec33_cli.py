@@ -17,8 +17,14 @@ BIFURCATION_HEADER = ('P_d', 'label', 'period', 'front', 'rear', 'crossed', 'k',
                       'v_r', 'x_c', 'v_c')
 CRITICAL_HEADER = ('value', 'critical_P_d', 'crossed', 'label_before', 'family', 'P_d_before',
                    'n_runs', 'wall_s', 'error')
-VARY_NAMES = ('folds.height', 'folds.half_width', 'folds.position', 'tissue.thickness',
-              'tissue.young_modulus', 'tissue.friction')
+#: the parameters of Figs. 8a, 11a, 12a, 13a first; any other scalar model parameter works too
+VARY_NAMES = ('folds.height', 'folds.half_width', 'tissue.thickness', 'tissue.young_modulus',
+              'folds.position')
+
+
+def _vary_names() -> tuple[str, ...]:
+    from ..model.params import PARAMETER_SPECS
+    return VARY_NAMES + tuple(s.name for s in PARAMETER_SPECS if s.name not in VARY_NAMES)
 
 
 def _cli():
@@ -146,8 +152,8 @@ def cmd_critical_force(args) -> int:
         lo, hi, step = float(lo), float(hi), float(step)
     except ValueError:
         raise ParameterError(f'--vary {name}: FROM TO STEP must be numbers, got {args.vary[1:]}') from None
-    if name not in VARY_NAMES:
-        raise ParameterError(f'--vary: {name!r} is not one of {", ".join(VARY_NAMES)}')
+    if name not in _vary_names():
+        raise ParameterError(f'--vary: {name!r} is not one of {", ".join(_vary_names())}')
     values = pd_grid(lo, hi, step)
     params = _cli()._params(args)
     flat = params.to_flat()
@@ -234,7 +240,8 @@ def register(sub) -> None:
     f._add_config(p)
     p.add_argument('--vary', nargs=4, required=True, metavar=('NAME', 'FROM', 'TO', 'STEP'),
                    help='parameter (SI): ' + ', '.join(VARY_NAMES)
-                        + '; folds.* change the studied (first) fold')
+                        + ' or any other scalar model parameter (spring.stiffness, ...); '
+                          'folds.* change the studied (first) fold')
     p.add_argument('--pd-from', type=f._finite, default=5e-3, metavar='N',
                    help='first P_d of each continuation [N] (default 5e-3)')
     p.add_argument('--pd-to', type=f._finite, default=100e-3, metavar='N',

@@ -444,8 +444,11 @@ def run_sweep(tasks: Sequence[Task], executor: Executor | None = None,
 def critical_force_tasks(flat: Mapping[str, Any], name: str, values: Sequence[float],
                          settings: ContinuationSettings, pd_from: float, pd_to: float,
                          pd_step: float, coarse_step: float = 0.0) -> list[Task]:
-    """One :class:`Task` of :func:`critical_force_task` per value of parameter ``name``."""
+    """One :class:`Task` of :func:`critical_force_task` per value of parameter ``name``
+    (a ``folds.*`` name changes the studied fold, see :func:`studied_fold`)."""
     s = asdict(settings)
     search = {'pd_from': pd_from, 'pd_to': pd_to, 'pd_step': pd_step, 'coarse_step': coarse_step}
-    return [Task(float(v), critical_force_task, (vary_params(flat, name, v), s, search))
+    params = CapsuleParams.from_flat(flat)
+    index = params.folds.index(studied_fold(params, settings.x0)) if params.folds else 0
+    return [Task(float(v), critical_force_task, (vary_params(flat, name, v, index), s, search))
             for v in values]
