@@ -283,25 +283,26 @@ def test_late_topics_filters_and_regex(tmp_path, probe, start):
     from std_msgs.msg import Float64
 
     out = tmp_path / 'filtered.mcap'
-    rec = start(out, topics="['/wanted', '/clock']", topics_regex="'^/late_'")
+    rec = start(out, topics="['/wanted', '/clock']", topics_regex="'^/late_'",
+                exclude_regex="'two$'")
     progress = probe.collect(PROGRESS, Clock)
     probe.wait_for_publishers(PROGRESS, timeout=30)  # recorder up, before any topic exists
     n = 40
     pubs = {name: probe.publisher(name, Float64, latched(n))
             for name in ('/wanted', '/late_one', '/late_two', '/unwanted', '/not_late_x')}
     clock = probe.publisher('/clock', Clock, latched(n))
-    for name in ('/wanted', '/late_one', '/late_two', '/clock'):
+    for name in ('/wanted', '/late_one', '/clock'):
         probe.wait_for_subscribers(name, timeout=30)
     for i in range(n):
         for k, pub in enumerate(pubs.values()):
             pub.publish(Float64(data=100.0 * k + i))
         clock.publish(clock_msg(i + 1))
     wait_progress(progress, n)
-    assert probe.node.count_subscribers('/unwanted') == 0
-    assert probe.node.count_subscribers('/not_late_x') == 0
+    for name in ('/unwanted', '/not_late_x', '/late_two'):
+        assert probe.node.count_subscribers(name) == 0, name
     assert rec.stop() == 0
     got = rosbags_messages(out)
-    assert set(got) == {'/wanted', '/late_one', '/late_two', '/clock'}
+    assert set(got) == {'/wanted', '/late_one', '/clock'}
     for k, name in enumerate(pubs):
         if name in got:
             assert [m.data for _, m in got[name]] == [100.0 * k + i for i in range(n)]
@@ -394,3 +395,14 @@ def test_bad_parameters_are_refused_without_losing_data(tmp_path, probe, start):
     wait_progress(progress, 200)
     assert rec.stop() == 0
     assert [progress_of(m) for _, m in rosbags_messages(out)['/clock']] == list(range(1, 201))
+
+
+def test_default_output_name_in_the_cwd(tmp_path, probe, start):
+    import re
+    rec = start(None, topics="['/clock']")
+    probe.wait_for_publishers(PROGRESS, timeout=30)
+    assert rec.stop() == 0
+    files = [p.name for p in tmp_path.glob('*.mcap')]
+    assert len(files) == 1 and re.fullmatch(r'capsule_\d{8}-\d{6}\.mcap', files[0]), files
+    s = summary(tmp_path / files[0])
+    assert s.complete and s.message_count == 0

@@ -3,19 +3,37 @@
 Messages are taken as raw CDR bytes (``raw=True``) and written unchanged:
 log time = the DDS receive time, publish time = the publisher's source
 timestamp (what rosbag2 calls recv/send timestamps), MCAP ``sequence`` = the
-publisher's sequence number (mod 2**32).  Topics are found by polling the graph
-every ``discovery_period`` s; a topic is subscribed once it has a publisher, with
-QoS adapted to the offers (reliable unless a publisher is best effort,
-transient local when every publisher is).
+publisher's sequence number (mod 2**32; gaps = messages DDS lost).  Topics are
+found by polling the graph every ``discovery_period`` s; a topic is subscribed
+once it has a publisher, with QoS adapted to the offers (reliable unless a
+publisher is best effort, transient local when every publisher is), keep last
+``queue_depth``.  Hidden topics (a name part starting with ``_``) and the
+recorder's own topics are left out unless listed.
+
+Taking messages: by default the subscriptions belong to a helper node
+``<name>_subscriptions`` that no executor spins, and a plain thread takes
+everything queued every ``poll_period`` s (rclpy's executor costs far more per
+wake-up than per message; see benchmarks/RESULTS-recorder.md).  ``poll_period:=0``
+uses ordinary callbacks instead.  On Ctrl-C/SIGTERM it keeps taking until nothing
+arrived for 0.2 s (at most 1 s), then closes the file (rosbag2 metadata record,
+summary, footer).  Chunks are flushed at ``chunk_size`` or every ``flush_period`` s,
+so a SIGKILL loses at most that much (``capsule_ros.bag.recover`` completes such
+a file).
 
 Back-pressure for a simulator running as fast as possible: ``~/progress``
 (rosgraph_msgs/Clock) carries the latest ``/clock`` value received and handed
 to the writer; it is republished as the very bytes received, at most every
-``progress_period`` s of wall time (0 = on every ``/clock`` message) and at
-the latest one period after the last change.  While paused it still follows
-``/clock`` (received, not written) so a waiting simulator never stalls.
+``progress_period`` s of wall time (0 = after every poll that took a ``/clock``).
+While paused it still follows ``/clock`` (received, not written) so a waiting
+simulator never stalls.
 
-Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split``.
+Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split`` (only when
+splitting).  Output: ``output`` (never overwritten: the recorder refuses to start,
+exit code 2); empty = ``capsule_<YYYYmmdd-HHMMSS>.mcap`` in the cwd (``-1``, ``-2``
+... appended if taken).  With ``max_bag_size`` or ``max_bag_duration`` > 0 the files
+are ``<stem>_0.mcap``, ``<stem>_1.mcap`` ...  Refused parameter values (range, type,
+bad regex or topic name) are warned about and the previous value (at start-up: the
+default) stays.
 """
 from __future__ import annotations
 
