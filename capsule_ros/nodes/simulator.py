@@ -489,12 +489,18 @@ class Simulator(Node):
             self.get_logger().warning(f'realtime_priority {prio}: cannot change the scheduling ({exc})')
 
     def _blocked(self, since: float | None, last_repeat: float) -> tuple[float, float]:
-        """Waiting for coil/force (handshake); repeat /clock once a second so a driver can follow."""
+        """Waiting for coil/force (handshake); repeat /clock so that a driver (and clients) can follow.
+
+        At time zero before the first tick, without a recorder to keep tidy, /clock 0 is repeated
+        every 0.1 s (clients that started with us see time zero at once); otherwise once a second
+        after the first second of waiting.
+        """
         now = time.monotonic()
         if since is None:
             since = now
             self.handshake_waits += 1
-        elif now - since > 1.0 and now - last_repeat > 1.0:
+        at_zero = self._published_ns < 0 and not self.wait_recorder
+        if at_zero and now - last_repeat > 0.1 or now - since > 1.0 and now - last_repeat > 1.0:
             last_repeat = now
             self._publish_clock(max(self._published_ns, 0))
             if now - since > 3.0:
