@@ -358,6 +358,16 @@ def test_frequency_change_starts_a_fresh_period(launch, probe):
             continue
         k = np.searchsorted(stamps, t, side='right') - 1
         assert row[I['F_e']] == f[k][1], t
+    # enabled false: from the next period start on, F_e is held at 0 (hold messages every 50 ms)
+    (res,) = probe.set_parameters('coil_driver', {'enabled': False})
+    assert res.successful
+    n0 = len(force)
+    force.wait_for(lambda f: len(f) > n0 + 6, 30, 'hold messages')
+    tail = sorted(set(force.snapshot()[n0:]))[-4:]
+    assert all(v == 0.0 for _, v in tail) and set(np.diff([t for t, _ in tail])) == {50_000_000}
+    last_t = tail[-1][0]
+    st.wait_for(lambda s: any(it[0] > last_t for it in s), 30, 'states after the holds')
+    assert all(row[I['F_e']] == 0.0 for t, _, row in st.snapshot() if t >= tail[0][0])
 
 
 def test_plain_force_input_without_handshake(launch, probe):
