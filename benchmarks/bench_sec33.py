@@ -82,11 +82,20 @@ def fig8a(jobs: int, heights, label: str, cache: str, coarse: float = 0.0) -> li
     with ProcessPoolExecutor(max_workers=jobs) as ex:
         res = run_sweep(tasks, ex)
     wall = time.perf_counter() - t0
-    cpu = sum(r['wall'] for r in res)
+    busy = sum(r['wall'] for r in res)
+    cpu = sum(r['cpu'] for r in res)
     runs = sum(r['n_runs'] for r in res)
     print(f'Fig. 8a, {len(heights)} heights, {label}: {wall:.1f} s wall on {jobs} processes '
-          f'({cpu:.1f} s in tasks, {runs} values of P_d x 300 periods) (goal <= 60 s)')
+          f'(tasks: {busy:.1f} s wall, {cpu:.1f} s CPU, i.e. {cpu / jobs:.1f} s on {jobs} free '
+          f'cores; {runs} values of P_d x 300 periods) (goal <= 60 s)')
     return res
+
+
+def load() -> str:
+    try:
+        return 'load average ' + ' '.join(Path('/proc/loadavg').read_text().split()[:3])
+    except OSError:
+        return 'load average unknown'
 
 
 def main() -> int:
@@ -94,7 +103,7 @@ def main() -> int:
     ap.add_argument('--jobs', type=int, default=2)
     ap.add_argument('--quick', action='store_true', help='Fig. 9 only')
     args = ap.parse_args()
-    print(f'machine: {machine()}')
+    print(f'machine: {machine()}; {load()} at the start')
     with tempfile.TemporaryDirectory() as cold, tempfile.TemporaryDirectory() as warm:
         os.environ['CAPSULE_ROS_CACHE'] = warm
         fig9()
@@ -113,6 +122,7 @@ def main() -> int:
                   f"{c['critical'] * 1e3:.1f} | {c['label']} |")
         same = sum(a['critical'] == c['critical'] for a, c in zip(res, res_c))
         print(f'\ncoarse-to-fine gives the same critical force for {same} of {len(heights)} heights')
+        print(f'{load()} at the end')
     return 0
 
 

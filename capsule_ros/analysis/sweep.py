@@ -395,7 +395,7 @@ def critical_force_task(flat: Mapping[str, Any], settings: Mapping[str, Any],
     coarse_step``.  Returns a dict of plain numbers and strings; an error is
     returned as ``error`` (a sweep is not lost to one bad point).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         params = CapsuleParams.from_flat(flat, strict=True)
         cs = ContinuationSettings(**settings)
@@ -406,6 +406,7 @@ def critical_force_task(flat: Mapping[str, Any], settings: Mapping[str, Any],
         res = {'critical': math.nan, 'crossed': False, 'label': 'none', 'P_d_before': math.nan,
                'n_runs': 0, 'history': [], 'error': f'{type(exc).__name__}: {exc}'}
     res['wall'] = time.perf_counter() - t0
+    res['cpu'] = time.process_time() - c0   # this process's CPU seconds (map build included)
     return res
 
 
