@@ -196,7 +196,8 @@ def test_bifurcation_command_writes_csv_and_plot(tmp_path, capsys):
     code = _main('bifurcation', '--set', 'folds.height=[0.0013]', '--from', '0.015',
                  '--to', '0.03', '--step', '0.0004', '--csv', str(tmp_path / 'b.csv'),
                  '--plot', str(tmp_path / 'b.png'), '--quiet',
-                 '--crossing-plot', str(tmp_path / 'x.png'))
+                 '--crossing-plot', str(tmp_path / 'x.png'), '--portrait', '0.016',
+                 '--paper-labels')
     assert code == 0
     out = capsys.readouterr().out
     assert 'crossed at P_d' in out
@@ -210,6 +211,9 @@ def test_bifurcation_command_writes_csv_and_plot(tmp_path, capsys):
         assert sum(float(r['P_d']) == pd for r in rows) == 21
     assert 0 < (tmp_path / 'b.png').stat().st_size < 300_000
     assert 0 < (tmp_path / 'x.png').stat().st_size < 300_000
+    assert 0 < (tmp_path / 'b-portraits.png').stat().st_size < 300_000
+    assert all(r['label'] in ('crossed', 'irregular') or r['label'].endswith('-0')
+               for r in rows)   # paper order: no "back" impacts before the crossing
 
 
 def test_critical_force_command_in_parallel(tmp_path, capsys):
