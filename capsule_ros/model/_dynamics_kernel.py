@@ -363,6 +363,22 @@ def _dense(t0, h, y0, q0, q1, q2, q3, t):
 
 
 @njit(cache=True, error_model='numpy')
+def _node_newton(t0, h, x0, x1, q, node_x):
+    """Time where the dense x_c(t) of the step reaches node_x (Newton), nudged past it."""
+    th = (node_x - x0) / (x1 - x0)
+    for _ in range(6):
+        xc = _dense1(x0, h, q, th)
+        dx = h * (q[0] + th * (2.0 * q[1] + th * (3.0 * q[2] + th * 4.0 * q[3])))
+        if dx == 0.0:
+            return -math.inf
+        d = (xc - node_x) / dx
+        th -= d
+        if abs(d) < 1e-14:
+            break
+    return t0 + th * h
+
+
+@njit(cache=True, error_model='numpy')
 def _record(ev, n, t, kind, y):
     if n >= ev.shape[0]:
         new = np.empty((2 * ev.shape[0], 5))
@@ -620,9 +636,30 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
             tb = t_new
             yb = ynew
             side = 0
-            for it in range(200):
+            n_it = 200
+            if j == EV_NODE:
+                # x_c(t) is a quartic on the step: Newton from the linear guess, then
+                # make sure the point is just past the node (else fall back to Illinois)
+                tn = _node_newton(t, hh, y[2], ynew[2], q2, node_x)
+                # nudge forward in steps of a few ulps of x_c until just past the node
+                dt_ulp = 8.0 * 2.220446049250313e-16 * (abs(node_x) + M[1]) / (
+                    abs(ynew[2] - y[2]) / hh + 1e-300)
+                for _k in range(6):
+                    if not (tn > t and tn <= t_new):
+                        break
+                    yn = _dense(t, hh, y, q0, q1, q2, q3, tn)
+                    if node_sg * (yn[2] - node_x) > 0.0:
+                        tb = tn
+                        yb = yn
+                        n_it = 0
+                        break
+                    tn += dt_ulp
+                    dt_ulp *= 4.0
+            for it in range(n_it):
                 if tb - ta <= _EPS4 * max(abs(ta), abs(tb)) + 1e-300:
                     break
+                if j == EV_NODE and fb < 1e-12 * M[1]:
+                    break   # just past the node is all a restart there needs
                 if j_best >= 0 and ta >= t_best:
                     break  # cannot beat the event already found earlier in this step
                 tm = 0.5 * (ta + tb)

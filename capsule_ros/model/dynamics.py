@@ -18,6 +18,12 @@ Naming of the two impact constraints (the ``m`` and ``n`` of P-l-m-n):
 * **rear** (back) = the k2/g2 spring, engaged while ``x_r < -g2 cos(gamma)``;
   with ``g2 = 0`` it engages as soon as ``x_r < 0``.
 
+With Table 1 (``g1`` = 1.6 mm, ``g2`` = 0) and P_d of 5-15 mN at 20 Hz, D = 0.5, the
+inner mass never reaches the front gap (``P_d / k`` is 0.1-0.25 mm); the two impacts
+per period of the paper's "P-1-2-0" are on the k2/g2 constraint: when F_e switches
+off, the primary spring throws the inner mass back through ``x_r = 0`` into k2.  In
+this module's naming that motion counts 0 front and 2 rear impacts.
+
 Switching is located, not smeared: impact start/end, slip -> stop (``v_c``
 reaches 0; then stick if ``|F_i + F_x| < mu G``, else slide on the other way),
 stick -> break-away (``|F_i + F_x|`` reaches ``mu G``) are root-found on the
@@ -165,8 +171,9 @@ class Dynamics:
         """
         io = np.array((state.t, state.x_m, state.v_m, state.x_c, state.v_c,
                        1.0 if state.stuck else 0.0, state.f_e, state.h, 0.0, 0.0))
-        if not (t_end >= state.t):
-            raise ValueError(f't_end = {t_end!r} is before state.t = {state.t!r}')
+        if not (t_end >= state.t) or not math.isfinite(t_end):
+            raise ValueError(f't_end = {t_end!r} must be finite and not before state.t = '
+                             f'{state.t!r}')
         if len(forcing):
             fa = np.asarray(forcing, dtype=np.float64)
             if fa.ndim != 2 or fa.shape[1] != 2:
