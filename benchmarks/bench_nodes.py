@@ -31,6 +31,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED='1')
+LATENESS = re.compile(r'lateness .*? ms, p99 .*? ms, max .*? ms')
 STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(mean real-time factor ([\d.]+)\)'
                    r'.*handshake waits: (\d+), real-time overruns: (\d+)')
 
@@ -169,6 +170,8 @@ def bench_realtime(tmp: Path, wall_seconds: float, prio: int = 0) -> dict[str, f
            'jitter_p50_ms': float(np.percentile(ab, 50)), 'jitter_p99_ms': float(np.percentile(ab, 99)),
            'jitter_max_ms': float(ab.max())}
     out.update({f'sim_{k}': v for k, v in sim_stats(tmp / 'rt_sim.log').items()})
+    m = LATENESS.search((tmp / 'rt_sim.log').read_text())
+    out['sim_lateness'] = m.group(0) if m else 'n/a'
     return out
 
 
@@ -217,7 +220,7 @@ def main() -> int:
             print(f'[real-time, {how}] factor {rt["factor"]:.4f} (goal 1.00 +- 0.01) over {rt["ticks_received"]} '
                   f'ticks; /clock jitter at a client: p50 {rt["jitter_p50_ms"]:.3f} ms, p99 '
                   f'{rt["jitter_p99_ms"]:.3f} ms (goal <= 1 ms), max {rt["jitter_max_ms"]:.3f} ms; simulator '
-                  f'overruns {rt["sim_overruns"]}', flush=True)
+                  f'overruns {rt["sim_overruns"]}; inside the simulator: tick {rt["sim_lateness"]}', flush=True)
         st = bench_startup(tmp, 2 if q else 5)
         print(f'[start-up] process start to first /clock at a client (cached map): '
               f'{", ".join(f"{x:.2f}" for x in st)} s; median {np.median(st):.2f} s (goal <= 2 s)', flush=True)

@@ -25,6 +25,7 @@ See the module docstrings of :mod:`._simcore` and the README for the handshake.
 """
 from __future__ import annotations
 
+import array
 import os
 import sys
 import threading
@@ -93,7 +94,7 @@ class Simulator(Node):
         self.rt_priority = declare(self, 'realtime_priority', 0,
                                    'SCHED_FIFO priority of the loop thread while real_time_factor > 0 '
                                    '(needs CAP_SYS_NICE; 0: normal scheduling)', lo=0, hi=99, integer=True)
-        self._rt_policy_applied = 0
+        self._rt_policy_applied = -1   # unknown: the loop thread sets its policy on its first tick
         try:
             params = CapsuleParams.from_flat(self._phys, strict=True)
         except ParameterError as exc:
@@ -127,6 +128,7 @@ class Simulator(Node):
         self._late_logged = 0
         self.ticks_published = 0
         self.handshake_waits = 0     # times the loop waited for a coil/force horizon
+        self._lateness = array.array('d')   # real-time mode: publish time - deadline [s]
         self.overruns = 0            # real-time ticks later than MAX_LATENESS (schedule re-anchored)
         self._first_tick_wall: float | None = None
 
@@ -469,7 +471,11 @@ class Simulator(Node):
                 elif delay < -MAX_LATENESS:
                     self._reanchor = True
                     self.overruns += 1
-            self._publish_tick(chunk, i)
+                self._publish_tick(chunk, i)
+                if t_ns * 1e-9 - sim_anchor >= 1.0 and len(self._lateness) < 10_000_000:
+                    self._lateness.append(time.perf_counter() - deadline)   # after the publish; skip 1 s
+            else:
+                self._publish_tick(chunk, i)
             chunk.pos += 1
             if stepping:
                 with self._cv:
@@ -580,6 +586,12 @@ class Simulator(Node):
                   f'(mean real-time factor {t / wall if wall > 0 else 0.0:.3f}), x_c = {self.core.state.x_c:.6g} m, '
                   f'late coil/force messages: {self.schedule.late_count}, handshake waits: {self.handshake_waits}, '
                   f'real-time overruns: {self.overruns}', file=sys.stderr, flush=True)
+        if self._lateness:
+            import numpy as np
+            late = np.abs(np.asarray(self._lateness)) * 1e3
+            print(f'[capsule_simulator] real-time tick lateness (publish done - deadline) over {len(late)} ticks: '
+                  f'p50 {np.percentile(late, 50):.3f} ms, p99 {np.percentile(late, 99):.3f} ms, '
+                  f'max {late.max():.3f} ms', file=sys.stderr, flush=True)
 
 
 FORCE_CHANGE = 8   # EventKind.FORCE_CHANGE (checked against the model in the tests); edges are on coil/force
