@@ -176,21 +176,26 @@ def bench_realtime(tmp: Path, wall_seconds: float, prio: int = 0) -> dict[str, f
 
 
 def bench_startup(tmp: Path, repeats: int) -> list[float]:
+    """One long-lived client; each repeat starts a fresh simulator + coil driver."""
     times = []
-    for k in range(repeats):
-        lis = ClockListener()
-        time.sleep(0.5)
-        t0 = time.perf_counter()
-        sim = node('simulator', {'real_time_factor': 1.0}, tmp / f'st_sim{k}.log')
-        drv = node('coil_driver', {'amplitude': 0.025}, tmp / f'st_drv{k}.log')
-        try:
-            while not lis.recv and time.perf_counter() - t0 < 60:
-                time.sleep(0.001)
-            times.append(lis.recv[0][0] - t0 if lis.recv else float('nan'))
-        finally:
-            stop(drv)
-            stop(sim)
-            lis.close()
+    lis = ClockListener()
+    time.sleep(1.0)
+    try:
+        for k in range(repeats):
+            lis.recv.clear()
+            t0 = time.perf_counter()
+            sim = node('simulator', {'real_time_factor': 1.0}, tmp / f'st_sim{k}.log')
+            drv = node('coil_driver', {'amplitude': 0.025}, tmp / f'st_drv{k}.log')
+            try:
+                while not lis.recv and time.perf_counter() - t0 < 60:
+                    time.sleep(0.001)
+                times.append(lis.recv[0][0] - t0 if lis.recv else float('nan'))
+            finally:
+                stop(drv)
+                stop(sim)
+            time.sleep(1.0)
+    finally:
+        lis.close()
     return times
 
 
@@ -222,7 +227,8 @@ def main() -> int:
                   f'{rt["jitter_p99_ms"]:.3f} ms (goal <= 1 ms), max {rt["jitter_max_ms"]:.3f} ms; simulator '
                   f'overruns {rt["sim_overruns"]}; inside the simulator: tick {rt["sim_lateness"]}', flush=True)
         st = bench_startup(tmp, 2 if q else 5)
-        print(f'[start-up] process start to first /clock at a client (cached map): '
+        print(f'[start-up] process start to first /clock at a running client (cached map; the first repeat includes '
+              f'the client\'s first discovery): '
               f'{", ".join(f"{x:.2f}" for x in st)} s; median {np.median(st):.2f} s (goal <= 2 s)', flush=True)
         print(f'load average at the end: {os.getloadavg()[0]:.2f}')
     return 0
