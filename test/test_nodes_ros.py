@@ -397,3 +397,22 @@ def test_plain_force_input_without_handshake(launch, probe):
     assert rows[off_at - 1_000_000][I['F_e']] == 0.02 and rows[off_at][I['F_e']] == 0.0
     assert rows[off_at][I['late_forces']] == 1, 'a future stamp is not late'
     assert 'applied at once' in sim.output()
+
+
+def test_simulator_restart_with_running_driver(launch, probe):
+    """A new simulator process (time back to zero) gets a fresh wave from the running driver."""
+    clk = clock_collector(probe)
+    st = state_collector(probe)
+    sim, drv = start_sim(launch, probe, {'real_time_factor': 1.0}, {'amplitude': 0.025})
+    clk.wait_for(lambda c: c and max(c) >= 200_000_000, 90, 'sim time 0.2 s')
+    assert sim.stop() == 0
+    n0 = len(st)
+    sim2 = launch('simulator', params={'real_time_factor': 1.0})
+    st.wait_for(lambda s: any(it[0] >= 200_000_000 for it in s[n0:] if it[0] < 10 * NS)
+                and any(it[0] == 0 for it in s[n0:]), 60, 'the new run past 0.2 s')
+    rows = {t: row for t, _, row in st.snapshot()[n0:]}
+    assert rows[0][I['x_c']] == 0.0
+    for t in range(0, 200_000_000, 1_000_000):
+        if t in rows:
+            assert rows[t][I['F_e']] == (0.025 if t % 50_000_000 < 25_000_000 else 0.0), t
+    assert drv.alive() and sim2.alive()
