@@ -20,7 +20,6 @@ restart) restarts the wave at the new time with a fresh period.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from dataclasses import dataclass

@@ -472,7 +472,7 @@ class Simulator(Node):
                     self._reanchor = True
                     self.overruns += 1
                 self._publish_tick(chunk, i)
-                if t_ns * 1e-9 - sim_anchor >= 1.0 and len(self._lateness) < 10_000_000:
+                if t_ns * 1e-9 - sim_anchor >= 1.0 and len(self._lateness) < 2_000_000:
                     self._lateness.append(time.perf_counter() - deadline)   # after the publish; skip 1 s
             else:
                 self._publish_tick(chunk, i)
