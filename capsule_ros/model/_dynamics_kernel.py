@@ -73,7 +73,8 @@ _DENSE_P = np.array([
 
 # The hot path holds the state and the stages in tuples of floats (registers), not
 # in array views: numba reference-counts every view, and those atomic updates
-# dominated the cost of a step.
+# dominated the cost of a step.  The small helpers of the right-hand side are inlined
+# at numba level (inline='always'): LLVM left them as calls inside the step.
 
 @intrinsic
 def _load_f64(typingctx, addr, idx):
@@ -100,7 +101,7 @@ def make_map(par, fxa, gaa):
             fxa.ctypes.data, gaa.ctypes.data, 1.0 / par[P_DX])
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _cell(x, M):
     u = (x - M[0]) * M[7]
     nm1 = M[2]
@@ -171,7 +172,7 @@ def _node_time(y, k1, s, M):
     return 1.001 * tau
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def map_fx(x, M):
     """F_x(x_c): linear interpolation on the uniform grid, flat value outside."""
     i, w = _cell(x, M)
@@ -181,7 +182,7 @@ def map_fx(x, M):
     return a + w * (_load_f64(M[5], i + 1) - a)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def map_cosg(x, M):
     """cos(gamma(x_c)), gamma linearly interpolated, flat value outside."""
     i, w = _cell(x, M)
@@ -195,7 +196,7 @@ def map_cosg(x, M):
     return math.cos(g)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def f_inter(xr, vr, zone, cg, P):
     """Interaction force F_i, eq. (29), for the given contact zone."""
     fi = P[P_K] * xr + P[P_C] * vr
@@ -216,7 +217,7 @@ def classify_zone(xr, cg, P):
     return 0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _rhs(y, fe, zone, stuck, s, cg_st, P, M):
     """d/dt (x_r, v_r, x_c, v_c) in the mode (zone, stuck, s)."""
     xr = y[0]
@@ -265,19 +266,19 @@ def _fires(j, v):
     return v > 0.0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _ax(y, h, a1, k1):
     return (y[0] + h * (a1 * k1[0]), y[1] + h * (a1 * k1[1]),
             y[2] + h * (a1 * k1[2]), y[3] + h * (a1 * k1[3]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _ax2(y, h, a1, k1, a2, k2):
     return (y[0] + h * (a1 * k1[0] + a2 * k2[0]), y[1] + h * (a1 * k1[1] + a2 * k2[1]),
             y[2] + h * (a1 * k1[2] + a2 * k2[2]), y[3] + h * (a1 * k1[3] + a2 * k2[3]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _ax3(y, h, a1, k1, a2, k2, a3, k3):
     return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0]),
             y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1]),
@@ -285,7 +286,7 @@ def _ax3(y, h, a1, k1, a2, k2, a3, k3):
             y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _ax4(y, h, a1, k1, a2, k2, a3, k3, a4, k4):
     return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0] + a4 * k4[0]),
             y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1] + a4 * k4[1]),
@@ -293,7 +294,7 @@ def _ax4(y, h, a1, k1, a2, k2, a3, k3, a4, k4):
             y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3] + a4 * k4[3]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _ax5(y, h, a1, k1, a2, k2, a3, k3, a4, k4, a5, k5):
     return (y[0] + h * (a1 * k1[0] + a2 * k2[0] + a3 * k3[0] + a4 * k4[0] + a5 * k5[0]),
             y[1] + h * (a1 * k1[1] + a2 * k2[1] + a3 * k3[1] + a4 * k4[1] + a5 * k5[1]),
@@ -301,7 +302,7 @@ def _ax5(y, h, a1, k1, a2, k2, a3, k3, a4, k4, a5, k5):
             y[3] + h * (a1 * k1[3] + a2 * k2[3] + a3 * k3[3] + a4 * k4[3] + a5 * k5[3]))
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _err(h, y0, y1, k1, k3, k4, k5, k6, k7, rtol, atol):
     """RMS norm of the embedded error estimate, scipy's scaling."""
     acc = 0.0
