@@ -354,3 +354,33 @@ def test_derived_and_simulate():
     np.testing.assert_allclose(out['F_i'], f_i, rtol=1e-12, atol=1e-15)
     on = (np.mod(out['t'], 0.05) < 0.025 - 1e-12)
     np.testing.assert_array_equal(out['F_e'][on], 0.012)
+
+
+def test_random_regimes_run_clean():
+    """Random parameters, maps and excitations: no failure, consistent events and states."""
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        p = CapsuleParams(mu=float(rng.choice([0.0, rng.uniform(0.05, 0.5)])),
+                          g1=float(rng.uniform(0.0, 1e-3)), g2=float(rng.choice([0.0, 2e-4])),
+                          c=float(rng.choice([0.0, 0.0156])))
+        amp_f, amp_g = rng.uniform(0.0, 0.02), rng.uniform(0.0, 0.4)
+        rmap = synthetic_map(
+            p, F_x=lambda x: -amp_f * np.exp(-((x - 0.003) / 0.001) ** 2),
+            gamma=lambda x: amp_g * np.sin(x / 0.001) * np.exp(-((x - 0.003) / 0.002) ** 2),
+            n=int(rng.integers(3, 3000)))
+        exc = Excitation(float(rng.uniform(0.0, 0.04)), float(rng.uniform(5.0, 80.0)),
+                         float(rng.uniform(0.1, 0.9)))
+        dyn = Dynamics(p, rmap, rtol=1e-8, atol=1e-11)
+        t = np.linspace(0.0, 0.5, 11)
+        res = dyn.advance(dyn.initial_state(float(rng.uniform(-0.002, 0.006))), 0.5,
+                          forcing_from_excitation(exc, 0.0, 0.5), t)
+        ev, s = res.events, res.samples
+        assert np.all(np.isfinite(s)) and np.all(np.diff(ev['t']) >= 0.0)
+        assert s[-1, 3] == res.state.x_c and s[-1, 1] == res.state.x_m
+        # impacts alternate start/end on each constraint, stick alternates with break-away
+        for a, b in ((K.FRONT_IMPACT_START, K.FRONT_IMPACT_END),
+                     (K.REAR_IMPACT_START, K.REAR_IMPACT_END), (K.STICK, K.BREAKAWAY)):
+            seq = [k for k in kinds(ev) if k in (a, b)]
+            assert all(x != y for x, y in zip(seq, seq[1:]))
+        if p.mu == 0.0:
+            assert K.STICK not in kinds(ev) and K.REVERSAL not in kinds(ev)
