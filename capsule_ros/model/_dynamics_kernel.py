@@ -425,10 +425,11 @@ _EPS4 = 4.0 * 2.220446049250313e-16
 
 
 @njit(cache=True, error_model='numpy')
-def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_cap):
+def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap):
     """Integrate from the state in ``io`` to ``t_end``; write the end state into ``io``.
 
-    Returns ``(status, events, n_events)``; ``samples[i] = (t, x_m, v_m, x_c, v_c)``
+    ``forcing``: (n, 2) rows (time, force).  Returns ``(status, events, n_events)``;
+    ``samples[i] = (t, x_m, v_m, x_c, v_c)``
     at ``stimes[i]``.  ``events`` rows are (t, kind as int64 bits, x_c, x_r, v_r).
     """
     ev = np.empty((max(ev_cap, 4), 5))
@@ -442,13 +443,13 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
     hmax = par[P_HMAX]
     mug = par[P_MUG]
     ns = stimes.shape[0]
-    nf = ftimes.shape[0]
+    nf = forcing.shape[0]
     for i in range(ns):
         if not (stimes[i] >= t and stimes[i] <= t_end) or (i > 0 and stimes[i] < stimes[i - 1]):
             return ST_BAD_SAMPLES, ev, nev
     for i in range(nf):
-        if not math.isfinite(ftimes[i]) or not math.isfinite(fvals[i]) or \
-                (i > 0 and ftimes[i] < ftimes[i - 1]):
+        if not math.isfinite(forcing[i, 0]) or not math.isfinite(forcing[i, 1]) or \
+                (i > 0 and forcing[i, 0] < forcing[i - 1, 0]):
             return ST_BAD_FORCING, ev, nev
 
     y = (io[IO_XM] - io[IO_XC], io[IO_VM] - io[IO_VC], io[IO_XC], io[IO_VC])
@@ -461,8 +462,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
     # forcing changes at or before the start apply at once
     jf = 0
     fe_old = fe
-    while jf < nf and ftimes[jf] <= t:
-        fe = fvals[jf]
+    while jf < nf and forcing[jf, 0] <= t:
+        fe = forcing[jf, 1]
         jf += 1
     if fe != fe_old:
         ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)
@@ -519,8 +520,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
     n_zero = 0  # consecutive switching events without progress in time
     while True:
         # next known time: a forcing change or the end
-        if jf < nf and ftimes[jf] < t_end:
-            t_stop = ftimes[jf]
+        if jf < nf and forcing[jf, 0] < t_end:
+            t_stop = forcing[jf, 0]
             is_edge = True
         else:
             t_stop = t_end
@@ -528,8 +529,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
         if t >= t_stop:
             if is_edge:
                 fe_old = fe
-                while jf < nf and ftimes[jf] <= t:
-                    fe = fvals[jf]
+                while jf < nf and forcing[jf, 0] <= t:
+                    fe = forcing[jf, 1]
                     jf += 1
                 if fe != fe_old:
                     ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)
@@ -768,8 +769,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, ftimes, fvals, stimes, samples, ev_
 
     # end: changes exactly at t_end apply to the returned state
     fe_old = fe
-    while jf < nf and ftimes[jf] <= t_end:
-        fe = fvals[jf]
+    while jf < nf and forcing[jf, 0] <= t_end:
+        fe = forcing[jf, 1]
         jf += 1
     if fe != fe_old:
         ev, nev = _record(ev, nev, t, K_FORCE_CHANGE, y)

@@ -117,8 +117,9 @@ class AdvanceResult:
     n_rejected: int = 0   #: rejected integration steps
 
 
-_EMPTY_F = np.empty(0)
+_EMPTY_F = np.empty((0, 2))
 _EMPTY_S = np.empty(0)
+_EMPTY_EVENTS = np.empty(0, dtype=EVENT_DTYPE)
 
 
 class Dynamics:
@@ -175,29 +176,27 @@ class Dynamics:
             raise ValueError(f't_end = {t_end!r} must be finite and not before state.t = '
                              f'{state.t!r}')
         if len(forcing):
-            fa = np.asarray(forcing, dtype=np.float64)
+            fa = np.ascontiguousarray(forcing, dtype=np.float64)
             if fa.ndim != 2 or fa.shape[1] != 2:
                 raise ValueError(f'forcing must be (time, force) pairs, got shape {fa.shape}')
-            ft = np.ascontiguousarray(fa[:, 0])
-            fv = np.ascontiguousarray(fa[:, 1])
         else:
-            ft = fv = _EMPTY_F
+            fa = _EMPTY_F
         if sample_times is None:
             st = _EMPTY_S
         else:
             st = np.ascontiguousarray(sample_times, dtype=np.float64).reshape(-1)
         samples = np.empty((st.shape[0], 5))
-        status, buf, n = self._kernel(io, float(t_end), self._par, self._fx, self._ga, ft, fv,
-                                      st, samples, 16)
+        status, buf, n = self._kernel(io, float(t_end), self._par, self._fx, self._ga, fa, st,
+                                      samples, 16)
         if status:
             msg = _STATUS.get(status, f'kernel status {status}')
             if status in (_k.ST_BAD_SAMPLES, _k.ST_BAD_FORCING, _k.ST_NONFINITE):
                 raise ValueError(msg)
             raise DynamicsError(f'{msg} at t = {io[0]!r}')
-        events = buf[:n].view(EVENT_DTYPE).reshape(n)
-        new = State(float(io[0]), float(io[1]), float(io[2]), float(io[3]), float(io[4]),
-                    bool(io[5]), float(io[6]), float(io[7]))
-        return AdvanceResult(new, samples, events, int(io[8]), int(io[9]))
+        events = buf[:n].view(EVENT_DTYPE)[:, 0] if n else _EMPTY_EVENTS.copy()
+        t, x_m, v_m, x_c, v_c, stuck, f_e, h, n_acc, n_rej = io.tolist()
+        return AdvanceResult(State(t, x_m, v_m, x_c, v_c, stuck != 0.0, f_e, h), samples, events,
+                             int(n_acc), int(n_rej))
 
     # ----------------------------------------------------------------- derived
     def derived(self, samples: np.ndarray, f_e: np.ndarray | float) -> dict[str, np.ndarray]:
