@@ -399,10 +399,13 @@ def test_bad_parameters_are_refused_without_losing_data(tmp_path, probe, start):
 
 def test_default_output_name_in_the_cwd(tmp_path, probe, start):
     import re
+    from std_srvs.srv import Trigger
     rec = start(None, topics="['/clock']")
-    probe.wait_for_publishers(PROGRESS, timeout=30)
+    client = probe.node.create_client(Trigger, '/capsule_recorder/split')
+    assert client.wait_for_service(timeout_sec=30)
+    wait_until(lambda: 'recording to' in rec.log(), 30, 'the recorder to start')
     assert rec.stop() == 0
     files = [p.name for p in tmp_path.glob('*.mcap')]
     assert len(files) == 1 and re.fullmatch(r'capsule_\d{8}-\d{6}\.mcap', files[0]), files
     s = summary(tmp_path / files[0])
-    assert s.complete and s.message_count == 0
+    assert s.complete and s.message_count == 0, (s, rec.log())

@@ -129,6 +129,15 @@ class Recorder(Node):
         except OSError as exc:
             raise ValueError(f'parameter output: cannot create {path}: {exc}') from None
 
+        try:
+            self._start()
+        except BaseException:  # e.g. Ctrl-C while starting: still leave a complete file
+            self._closed = True
+            self._writer.close()
+            raise
+
+    def _start(self) -> None:
+        """Publisher, services, timers, subscription machinery, first discovery."""
         self._progress_pub = self.create_publisher(Clock, '~/progress', 10)
         self.create_service(Trigger, '~/pause', self._srv_pause)
         self.create_service(Trigger, '~/resume', self._srv_resume)
