@@ -517,6 +517,11 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap):
 
     nacc = 0
     nrej = 0
+    # step to start an impact with: the stiff contact spring sets the scale (the
+    # Dormand-Prince pair here takes about h omega = 4 rtol^(1/5)); saves rejections
+    m_red = P[P_MM] * P[P_MC] / (P[P_MM] + P[P_MC])
+    h_front = 3.0 * rtol ** 0.2 / math.sqrt((P[P_K] + P[P_K1]) / m_red + 1e-300)
+    h_rear = 3.0 * rtol ** 0.2 / math.sqrt((P[P_K] + P[P_K2]) / m_red + 1e-300)
     n_zero = 0  # consecutive switching events without progress in time
     while True:
         # next known time: a forcing change or the end
@@ -733,9 +738,11 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap):
         elif j_best == EV_FRONT_IN:
             zone = 1
             ev, nev = _record(ev, nev, t, K_FRONT_START, y)
+            h = min(h, h_front)
         elif j_best == EV_REAR_IN:
             zone = -1
             ev, nev = _record(ev, nev, t, K_REAR_START, y)
+            h = min(h, h_rear)
         elif j_best == EV_FRONT_OUT:
             zone = 0
             ev, nev = _record(ev, nev, t, K_FRONT_END, y)
