@@ -237,9 +237,7 @@ class CoilDriver(Node):
         if self.last_now is not None and now < self.last_now:
             self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
             self.schedule.restart(now)
-            self.spin_pause = 0.001   # [s] between callbacks: bounds the /clock work (see spin_with)
-        self.matched = False
-        self._last_match_check = 0.0
+            self.matched = False
         self.last_now = now
         if not self.matched:
             wall = time.monotonic()
