@@ -162,7 +162,8 @@ def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
                            stdin=subprocess.DEVNULL)
     try:
         pub = subprocess.run([sys.executable, __file__, 'publish', '--rate', str(rate),
-                              '--duration', str(duration), '--lead', str(lead), '--depth', str(depth)],
+                              '--duration', str(duration), '--lead', str(lead),
+                              '--depth', str(depth)],
                              env=env, capture_output=True, text=True, timeout=duration + 120)
         if pub.returncode != 0:
             log.seek(0)

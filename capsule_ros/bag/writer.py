@@ -293,7 +293,8 @@ class SplitBagWriter:
         if self._split_mode:
             existing = split_paths(self.output)
             if existing:
-                raise BagExistsError(f'split files of {self.output} exist ({existing[0].name} ...); '
+                raise BagExistsError(f'split files of {self.output} exist '
+                                     f'({existing[0].name} ...); '
                                      'refusing to overwrite them')
         self._writer = self._open(self._next_path())
         self.closed = False

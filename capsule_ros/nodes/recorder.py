@@ -174,7 +174,7 @@ class Recorder(Node):
     # -- parameters ------------------------------------------------------------------------
     def _declare(self, name: str, default: Any, description: str,
                  check: Callable[[Any], str | None] | None = None, **descriptor: Any) -> Any:
-        """Declare; an override that is refused (range, type, ``check``) falls back to the default."""
+        """Declare; a refused override (range, type, ``check``) falls back to the default."""
         desc = ParameterDescriptor(description=description, **descriptor)
         try:
             value = self._declare_one(name, default, desc, ignore_override=False)
@@ -235,8 +235,8 @@ class Recorder(Node):
                       'that may wait between two polls',
                       integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
                       read_only=True)
-        self._declare('poll_period', 0.0005, 'seconds between polls of the subscriptions (all queued '
-                      'messages are taken per poll); 0 = a callback per message',
+        self._declare('poll_period', 0.0005, 'seconds between polls of the subscriptions (all '
+                      'queued messages are taken per poll); 0 = a callback per message',
                       floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)],
                       read_only=True)
         self._declare('progress_period', 0.002, 'max rate of ~/progress in wall seconds '
