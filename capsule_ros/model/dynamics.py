@@ -33,8 +33,16 @@ the steps land on.  While stuck, ``x_c`` and ``v_c = 0`` are held exactly and
 only the inner mass moves.  With ``mu G = 0`` friction vanishes identically,
 so neither STICK nor REVERSAL events are reported.
 
+Numerics: the kernel integrates ``(x_r, v_r, x_c, v_c)``; ``rtol``/``atol`` bound
+the embedded error estimate of each step in scipy's RMS norm
+(``atol + rtol |y|`` per component).  The map is linear between nodes, so F_x and
+gamma have a kink at every node; steps are planned to end just past the next node
+and the crossing is located and restarted from like a switch (it is not reported
+as an event).  Near a fold with the default 10 um map this sets about half of the
+steps.  ``State.h`` carries the step size from one call to the next.
+
 The compiled kernel lives in :mod:`._dynamics_kernel` (numba, cached on disk in
-the ``__pycache__`` beside it).
+the ``__pycache__`` beside it; the first compile takes about 30 s).
 """
 from __future__ import annotations
 
