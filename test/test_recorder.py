@@ -409,3 +409,41 @@ def test_default_output_name_in_the_cwd(tmp_path, probe, start):
     assert len(files) == 1 and re.fullmatch(r'capsule_\d{8}-\d{6}\.mcap', files[0]), files
     s = summary(tmp_path / files[0])
     assert s.complete and s.message_count == 0, (s, rec.log())
+
+
+def test_split_service_and_runtime_topic_change(tmp_path, probe, start):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    out = tmp_path / 'svc.mcap'
+    rec = start(out, topics="['/a', '/clock']", max_bag_duration=3600.0)
+    progress = probe.collect(PROGRESS, Clock)
+    a = probe.publisher('/a', Float64, latched(100))
+    clock = probe.publisher('/clock', Clock, latched(100))
+    probe.wait_for_subscribers('/a', timeout=30)
+    probe.wait_for_subscribers('/clock', timeout=30)
+    for i in range(1, 21):
+        a.publish(Float64(data=float(i)))
+        clock.publish(clock_msg(i))
+    wait_progress(progress, 20)
+    r = probe.call(Trigger, '/capsule_recorder/split')
+    assert r.success and r.message.endswith('svc_1.mcap')
+    for i in range(21, 41):
+        a.publish(Float64(data=float(i)))
+        clock.publish(clock_msg(i))
+    wait_progress(progress, 40)
+    # stop recording /a at run time: the recorder drops its subscription
+    assert probe.set_parameters('capsule_recorder', {'topics': ['/clock']})[0].successful
+    wait_until(lambda: probe.node.count_subscribers('/a') == 0, 30, 'recorder leaves /a')
+    for i in range(41, 61):
+        a.publish(Float64(data=float(i)))
+        clock.publish(clock_msg(i))
+    wait_progress(progress, 60)
+    assert rec.stop() == 0
+    first, second = tmp_path / 'svc_0.mcap', tmp_path / 'svc_1.mcap'
+    assert split_paths(out) == [first, second]
+    one, two = rosbags_messages(first), rosbags_messages(second)
+    assert [m.data for _, m in one['/a']] == [float(i) for i in range(1, 21)]
+    assert [m.data for _, m in two['/a']] == [float(i) for i in range(21, 41)]
+    assert [progress_of(m) for _, m in one['/clock'] + two['/clock']] == list(range(1, 61))
