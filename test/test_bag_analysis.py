@@ -580,3 +580,60 @@ def test_analysis_needs_no_ros(run_bag, tmp_path):
                        cwd=str(REPO), timeout=300)
     assert r.returncode == 0, r.stderr
     assert 'P-2-2-1' in r.stdout and (tmp_path / 'capsule_state.csv').is_file()
+
+
+def test_replayed_real_recording_records_and_analyses_the_same(real_bag, tmp_path):
+    """real run -> replay -> recorder: the same bytes on the capsule topics, the same summary."""
+    from rosgraph_msgs.msg import Clock
+
+    from capsule_ros.bag import read_raw_messages
+    from conftest import NodeProcess, Probe, ros_env, wait_until
+
+    domain = 10 + os.getpid() % 30
+    topics = ['/capsule/state', '/capsule/pose', '/capsule/pitch', '/capsule/resisting_force',
+              '/capsule/impacts', '/coil/force', '/clock']
+    orig: dict[str, list[bytes]] = {}
+    for m in read_raw_messages(real_bag, topics):
+        orig.setdefault(m.topic, []).append(bytes(m.data))
+    assert set(orig) == set(topics)
+    last_clock = orig['/clock'][-1]
+    again = tmp_path / 'again.mcap'
+    env = ros_env(domain)
+    probe = Probe('replay_analysis_probe', domain_id=domain)
+    procs = []
+    try:
+        progress = probe.collect('/capsule_recorder/progress', Clock, raw=True, qos=1000)
+        regex = '|'.join(f'^{t}$' for t in topics)
+        rec = NodeProcess('recorder', ['--ros-args', '-p', f'output:={again}',
+                                       '-p', f'topics_regex:={regex}'],
+                          tmp_path / 'logs', env, module='capsule_ros.nodes.recorder')
+        procs.append(rec)
+        topic_list = '[' + ','.join(f"'{t}'" for t in topics) + ']'
+        play = NodeProcess('replay', ['--ros-args', '-p', f'bag:={real_bag}',
+                                      '-p', f'topics:={topic_list}', '-p', 'min_subscribers:=1',
+                                      '-p', 'recorder_lead:=5'],  # as the simulator paces it
+                           tmp_path / 'logs', env, module='capsule_ros.nodes.replay')
+        procs.append(play)
+        wait_until(lambda: progress.sub.get_publisher_count() >= 1, 60, 'recorder progress')
+        assert play.wait(120) == 0, play.output()
+        progress.wait_for(lambda items: last_clock in items, 30, 'the recorder has the last /clock')
+        assert rec.stop() == 0, rec.output()
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
+    got: dict[str, list[bytes]] = {}
+    for m in read_raw_messages(again):
+        got.setdefault(m.topic, []).append(bytes(m.data))
+    assert set(got) == set(topics)
+    for t in topics:
+        assert got[t] == orig[t], t
+    a, b = ba.load_recording(real_bag), ba.load_recording(again)
+    cfg = REPO / 'config' / 'default.yaml'
+    _same_summary(_summarize_with(a, cfg), _summarize_with(b, cfg))
+
+
+def _summarize_with(rec: ba.Recording, config: Path) -> ba.Summary:
+    params, _ = ba.params_for(rec, config)
+    return ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                             coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)

@@ -135,7 +135,7 @@ def test_record_replay_record_gives_the_same_messages(tmp_path, probe, procs):
     procs.append(rec2)
     seen = len(progress)
     wait_until(lambda: progress.sub.get_publisher_count() >= 1, 30, 'second recorder progress')
-    play = replay(tmp_path, first, min_subscribers=1)
+    play = replay(tmp_path, first, min_subscribers=1, recorder_lead=5)
     procs.append(play)
     assert play.wait(60) == 0, play.output()
     progress.wait_for(lambda items: any((c.clock.sec, c.clock.nanosec) == last
@@ -318,3 +318,48 @@ def test_publishers_offer_the_recorded_qos(tmp_path, probe, procs):
     late.wait_for(lambda items: 2.0 in items, 30, 'the latched message')
     assert late.snapshot() == [2.0]
     assert play.alive()   # exit_at_end false: still up after the end
+
+
+def test_recorder_lead_holds_the_clock_back(tmp_path, probe, procs):
+    """recorder_lead=2: at most 2 /clock values ahead of capsule_recorder/progress."""
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    from capsule_ros.bag import BagWriter, TopicInfo
+    bag = tmp_path / 'clock.mcap'
+    w = BagWriter(bag)
+    ch = w.add_topic(TopicInfo('/clock', 'rosgraph_msgs/msg/Clock'))
+    for k in range(20):
+        c = Clock()
+        c.clock.nanosec = k * 1_000_000
+        w.write(ch, LOG0 + k * 1_000_000, serialize_message(c))
+    w.close()
+    progress = probe.publisher('/capsule_recorder/progress', Clock)
+    clock = probe.collect('/clock', Clock, qos=1000, keep=lambda m: m.clock.nanosec // 1_000_000)
+    play = replay(tmp_path, bag, recorder_lead=2, min_subscribers=1, start_paused=True)
+    procs.append(play)
+    wait_until(lambda: progress.get_subscription_count() >= 1 and
+               clock.sub.get_publisher_count() >= 1, 30, 'the replay matched')
+
+    def report(k: int) -> None:
+        c = Clock()
+        c.clock.nanosec = k * 1_000_000
+        progress.publish(c)
+
+    assert probe.call(Trigger, '/capsule_replay/resume').success
+    clock.wait_count(2, timeout=30)
+    time.sleep(0.5)   # held back: nothing more without progress
+    assert clock.snapshot() == [0, 1]
+    report(0)
+    clock.wait_count(3, timeout=30)
+    report(5)
+    clock.wait_count(8, timeout=30)
+    time.sleep(0.5)
+    assert clock.snapshot() == list(range(8)), (clock.snapshot(), clock.recv_times, play.output())
+    # no progress for 2 s: the replay stops waiting and plays the rest
+    clock.wait_count(20, timeout=30)
+    assert clock.snapshot() == list(range(20))
+    assert play.wait(30) == 0
+    assert 'no progress from capsule_recorder' in play.out_path.read_text() + \
+        play.err_path.read_text()

@@ -21,7 +21,10 @@ reliable subscriber matched late still receives every message.
 
 Parameters: ``bag`` (path, required), ``rate`` (> 0, default 1), ``loop``,
 ``topics`` (names to play, empty = all), ``start_paused``, ``publish_clock``,
-``history_depth``, ``min_subscribers`` (wait until every publisher has that many subscriptions
+``history_depth``, ``recorder_lead`` (back-pressure for re-recording, default 0 = off:
+publish ``/clock`` at most that many messages ahead of what ``capsule_recorder``
+reports on ``capsule_recorder/progress``, as the simulator does; a recorder flooded
+faster than it writes drops messages from its keep-last queue), ``min_subscribers`` (wait until every publisher has that many subscriptions
 before playing; 0 = do not wait), ``exit_at_end`` (default true: leave once
 everything is played and acknowledged).  ``rate`` and ``loop`` may be changed
 while playing.
@@ -31,10 +34,12 @@ Services (std_srvs/Trigger): ``capsule_replay/pause``, ``capsule_replay/resume``
 from __future__ import annotations
 
 import importlib
+import struct
 import sys
 import threading
 import time
 import warnings
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +60,9 @@ __all__ = ['Replay', 'main', 'qos_from_offers']
 
 NODE_NAME = 'capsule_replay'
 CLOCK_TOPIC = '/clock'
+PROGRESS_TOPIC = '/capsule_recorder/progress'
+_CLOCK_LE = struct.Struct('<iI')
+_CLOCK_BE = struct.Struct('>iI')
 MAX_RATE = 1000.0
 
 
@@ -80,6 +88,12 @@ def qos_from_offers(offers: list[dict], min_depth: int = 1) -> QoSProfile:
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def clock_ns(data: bytes) -> int:
+    """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock."""
+    sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def _import_type(type_name: str) -> Any:
@@ -118,6 +132,9 @@ class Replay(Node):
                                   'publisher, at least the recorded one (lets late-matching '
                                   'reliable subscribers catch up)', lo=1, hi=1_000_000,
                                   integer=True, read_only=True))
+        self._lead = int(declare(self, 'recorder_lead', 0, 'back-pressure: publish /clock at most '
+                                 'this many messages ahead of capsule_recorder/progress (0: off)',
+                                 lo=0, hi=1_000_000, integer=True, read_only=True))
         self._exit_at_end = bool(declare(self, 'exit_at_end', True, 'exit when everything is '
                                          'played (not looping)', read_only=True))
         if self._rate <= 0.0:
@@ -151,9 +168,8 @@ class Replay(Node):
                 self.get_logger().warning(f'topic {name}: type {ts.type!r} not importable ({exc}); '
                                           'not played')
                 continue
-            self._pubs[name] = self.create_publisher(msg_type, name,
-                                                     qos_from_offers(ts.offered_qos_profiles,
-                                                                     self._depth))
+            self._pubs[name] = self.create_publisher(
+                msg_type, name, qos_from_offers(ts.offered_qos_profiles, self._depth))
         missing = sorted(wanted - set(info.topics))
         if missing:
             self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
@@ -173,6 +189,14 @@ class Replay(Node):
         self.finished = threading.Event()
         self.published = 0
         self._truncation_said = False
+        self._slow_said = False
+        self._pending: deque[int] = deque()   # /clock values published, not yet reported
+        self._progress_ns = -1
+        self._clock_sent = -1
+        self._recorder_silent = False
+        self._progress_seen = time.monotonic()
+        if self._lead:
+            self.create_subscription(Clock, PROGRESS_TOPIC, self._on_progress, 10, raw=True)
         # bag-time clock: bag_now = anchor_bag + (wall - anchor_wall) * rate while playing
         self._anchor_bag: int | None = None
         self._anchor_wall = 0
@@ -285,6 +309,7 @@ class Replay(Node):
         pubs = self._pubs
         clock_pub = self._clock_pub
         last_clock = -1
+        pace = self._lead > 0
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter('always', TruncatedBagWarning)
             for m in read_raw_messages(self._path, topics=list(pubs)):
@@ -294,7 +319,12 @@ class Replay(Node):
                     last_clock = m.log_time_ns
                     clk = Clock()
                     clk.clock.sec, clk.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
+                    if pace and not self._await_recorder(m.log_time_ns):
+                        return
                     clock_pub.publish(serialize_message(clk))
+                if pace and m.topic == CLOCK_TOPIC:
+                    if not self._await_recorder(clock_ns(m.data)):
+                        return
                 pubs[m.topic].publish(bytes(m.data))
                 self.published += 1
         for w in caught:
@@ -302,14 +332,59 @@ class Replay(Node):
                 self._truncation_said = True
                 self.get_logger().warning(str(w.message))
 
+    # ------------------------------------------------------------------ back-pressure
+    def _on_progress(self, data: bytes) -> None:
+        with self._cv:
+            self._progress_ns = clock_ns(data)
+            self._progress_seen = time.monotonic()
+            self._recorder_silent = False
+            self._cv.notify_all()
+
+    def _await_recorder(self, t_ns: int) -> bool:
+        """Before publishing /clock ``t_ns``: wait until at most ``recorder_lead`` published
+        /clock values are beyond the recorder's progress (False: stopping).
+
+        A recorder that reports nothing for 2 s (absent, or not recording /clock) stops
+        holding the replay back (warned once)."""
+        since = time.monotonic()
+        with self._cv:
+            pending = self._pending
+            while not self._stop:
+                while pending and pending[0] <= self._progress_ns:
+                    pending.popleft()
+                if len(pending) < self._lead or self._recorder_silent:
+                    break
+                if time.monotonic() - max(self._progress_seen, since) > 2.0:
+                    if not self._slow_said:
+                        self._slow_said = True
+                        self.get_logger().warning('recorder_lead: no progress from '
+                                                  'capsule_recorder for 2 s; not waiting for it '
+                                                  'until it reports again')
+                    self._recorder_silent = True
+                    pending.clear()
+                    break
+                self._cv.wait(timeout=0.1)
+            if self._stop:
+                return False
+            if t_ns < self._clock_sent:
+                pending.clear()          # time went back (loop): start afresh
+                self._progress_ns = -1
+            self._clock_sent = t_ns
+            pending.append(t_ns)
+            return True
+
     def _drain(self) -> None:
-        """Give reliable subscribers the time to receive the last messages."""
+        """Give reliable subscribers the time to acknowledge the last messages (4 s at most)."""
         from rclpy.duration import Duration
         pubs = list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else [])
+        deadline = time.monotonic() + 4.0
         for p in pubs:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
             try:
-                p.wait_for_all_acked(Duration(seconds=3.0))
-            except Exception:  # best effort publisher or shutting down
+                p.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # shutting down
                 pass
 
     # ------------------------------------------------------------------ life cycle
