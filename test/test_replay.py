@@ -250,7 +250,8 @@ def test_loop_over_a_truncated_file_and_rate_changes(tmp_path, probe, procs):
     k = len(readable)
     assert 20 <= k < 400
 
-    seq = probe.collect('/rt/seq', Float64, qos=1000, keep=lambda m: m.data)
+    # looping never ends: a deep queue so that a starved test process drops nothing
+    seq = probe.collect('/rt/seq', Float64, qos=100000, keep=lambda m: m.data)
     play = replay(tmp_path, cut, loop=True, start_paused=True, min_subscribers=1,
                   publish_clock=False)
     procs.append(play)
