@@ -164,7 +164,8 @@ def test_rate_factor_and_clock_from_log_times(tmp_path, probe, procs, rate):
     n, dt = (101, 0.02) if rate > 1 else (21, 0.02)   # bag spans 2 s or 0.4 s
     bag = write_seq_bag(tmp_path / 'seq.mcap', n, dt, topics=('/rt/seq',))
     seq = probe.collect('/rt/seq', Float64, qos=1000, keep=lambda m: m.data)
-    clock = probe.collect('/clock', Clock, qos=1000, keep=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
+    clock = probe.collect('/clock', Clock, qos=1000,
+                          keep=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
     play = replay(tmp_path, bag, rate=rate, min_subscribers=1, start_paused=True)
     procs.append(play)
     # both sides of discovery done before playing: the replay's (min_subscribers), ours:

@@ -24,7 +24,8 @@ Parameters: ``bag`` (path, required), ``rate`` (> 0, default 1), ``loop``,
 ``history_depth``, ``recorder_lead`` (back-pressure for re-recording, default 0 = off:
 publish ``/clock`` at most that many messages ahead of what ``capsule_recorder``
 reports on ``capsule_recorder/progress``, as the simulator does; a recorder flooded
-faster than it writes drops messages from its keep-last queue), ``min_subscribers`` (wait until every publisher has that many subscriptions
+faster than it writes drops messages from its keep-last queue), ``min_subscribers``
+(wait until every publisher has that many subscriptions
 before playing; 0 = do not wait), ``exit_at_end`` (default true: leave once
 everything is played and acknowledged).  ``rate`` and ``loop`` may be changed
 while playing.
