@@ -637,3 +637,39 @@ def _summarize_with(rec: ba.Recording, config: Path) -> ba.Summary:
     params, _ = ba.params_for(rec, config)
     return ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                              coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
+
+
+def test_recording_cut_by_a_killed_recorder(tmp_path):
+    """SIGKILL the recorder of a real run: analyze reads what reached the disk and says so."""
+    from conftest import Probe, ros_env, start_node, wait_until
+
+    domain = 10 + os.getpid() % 30
+    env = ros_env(domain)
+    bag = tmp_path / 'killed.mcap'
+    probe = Probe('kill_probe', domain_id=domain)
+    procs = []
+    try:
+        rec = start_node('recorder', log_dir=tmp_path / 'logs', env=env, params_file=None,
+                         params={'output': str(bag), 'flush_period': 0.1})
+        procs.append(rec)
+        probe.wait_for_subscribers('/parameter_events', 1, timeout=60)
+        procs.append(start_node('simulator', log_dir=tmp_path / 'logs', env=env,
+                                params={'real_time_factor': 0.0, 'wait_for_recorder': True}))
+        procs.append(start_node('coil_driver', log_dir=tmp_path / 'logs', env=env,
+                                params={'amplitude': REAL_AMPLITUDE}))
+        # some chunks on disk (flushed every 0.1 s), then the recorder dies without closing
+        wait_until(lambda: bag.exists() and bag.stat().st_size > 200_000, 120, 'data on disk')
+        rec.proc.kill()
+        rec.proc.wait(10)
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        probe.close()
+    rec_ = ba.load_recording(bag)
+    assert rec_.truncated is not None
+    assert rec_.t.size > 100
+    assert np.all(np.diff(rec_.t) > 0)   # what was read is a clean prefix of the run
+    assert rec_.t[0] == 0.0
+    r = cli(str(bag))
+    assert r.returncode == 0, r.stderr
+    assert 'WARNING: file truncated' in r.stdout and 'Traceback' not in r.stderr
