@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -108,7 +109,11 @@ def cmd_analyze(args) -> int:
                                  coil_t=rec.coil_t if rec.coil_t.size else None, coil_f=rec.coil_f,
                                  impacts=rec.impacts, steady_periods=args.steady_periods,
                                  rtol=args.tolerance)
-    print(format_summary(summary, rec, source))
+    try:
+        print(format_summary(summary, rec, source), flush=True)
+    except BrokenPipeError:  # `capsule-ros analyze RUN.mcap | head`
+        sys.stdout = open(os.devnull, 'w')
+        return 0
     if args.out:
         out = Path(args.out)
         try:
