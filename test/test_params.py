@@ -92,6 +92,11 @@ def test_excitation_eq28():
     T = 0.05
     assert e.force(0.0) == 0.02 and e.force(0.2 * T) == 0.02
     assert e.force(0.3 * T) == 0.0 and e.force(T + 0.1 * T) == 0.02
+    # exactly on an edge: the side the edge begins, with the edge times the integrator uses
+    e = Excitation(amplitude=0.02, frequency=20.0, duty_cycle=0.5)
+    for n in range(1, 200):
+        assert e.force(n * T) == 0.02, n
+        assert e.force((n + 0.5) * T) == 0.0, n
     for bad in (dict(amplitude=-1.0), dict(frequency=0.0), dict(duty_cycle=1.0),
                 dict(duty_cycle=0.0), dict(amplitude=math.nan)):
         with pytest.raises(ParameterError):

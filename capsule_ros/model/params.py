@@ -223,25 +223,19 @@ class Excitation:
         return 1.0 / self.frequency
 
     def force(self, t: float) -> float:
-        """Eq. (28) at time ``t`` (wave starting at t = 0)."""
-        phase = math.fmod(t, self.period)
-        if phase < 0.0:
-            phase += self.period
-        return self.amplitude if phase < self.duty_cycle * self.period else 0.0
+        """Eq. (28) at time ``t`` (wave starting at t = 0).
 
-    def edges(self, t0: float, t1: float) -> list[tuple[float, float]]:
-        """(time, force) changes of eq. (28) in ``[t0, t1)``, starting with the value at t0."""
+        Edge times are ``n T`` and ``(n + D) T`` computed from the period index, the
+        same numbers the integrator steps onto, so a time exactly on an edge is on
+        the side the edge begins (no ``fmod`` rounding).
+        """
         T = self.period
-        out = [(t0, self.force(t0))]
-        n = math.floor(t0 / T)
-        while True:
-            for t, f in ((n * T, self.amplitude), ((n + self.duty_cycle) * T, 0.0)):
-                if t0 < t < t1:
-                    out.append((t, f))
+        n = math.floor(t / T)
+        if t >= (n + 1) * T:
             n += 1
-            if n * T >= t1:
-                break
-        return out
+        elif t < n * T:
+            n -= 1
+        return self.amplitude if t < (n + self.duty_cycle) * T else 0.0
 
 
 TABLE1 = CapsuleParams()
