@@ -130,7 +130,7 @@ def test_stays_stuck_under_weak_force():
     x, v = _stuck_oscillator(p, P)
     peak = max(p.k * x(t) + p.c * v(t) for t in np.linspace(0, 1, 20001))
     assert peak < p.mu * p.G            # premise: the static bound is never reached
-    dyn = Dynamics(p, flat(p))
+    dyn = Dynamics(p, flat(p), rtol=1e-10, atol=1e-13)   # compared with the analytic oscillator to 1e-12 m
     st = dyn.initial_state(0.0)
     assert st.stuck
     res = dyn.advance(st, 1.0, [(0.0, P)], np.linspace(0.0, 1.0, 501))

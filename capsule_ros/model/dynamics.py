@@ -133,8 +133,14 @@ _EMPTY_EVENTS = np.empty(0, dtype=EVENT_DTYPE)
 class Dynamics:
     """Integrator of eqs. (28)-(31) for one parameter set and resistance map."""
 
-    def __init__(self, params: CapsuleParams, rmap: ResistanceMap, rtol: float = 1e-9,
-                 atol: float = 1e-12, max_step: float = math.inf) -> None:
+    #: default tolerances: at rtol 1e-7 the integration error over 300 periods (4e-10 m)
+    #: is ~300x below what the map's own interpolation changes (1.2e-7 m between a
+    #: 10 um and a 20 um grid), so tighter tolerances only cost time (benchmarks/)
+    RTOL = 1e-7
+    ATOL = 1e-10
+
+    def __init__(self, params: CapsuleParams, rmap: ResistanceMap, rtol: float = RTOL,
+                 atol: float = ATOL, max_step: float = math.inf) -> None:
         for name, v in (('rtol', rtol), ('atol', atol)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f'{name} must be a positive finite number, got {v!r}')
