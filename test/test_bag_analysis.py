@@ -673,3 +673,57 @@ def test_recording_cut_by_a_killed_recorder(tmp_path):
     r = cli(str(bag))
     assert r.returncode == 0, r.stderr
     assert 'WARNING: file truncated' in r.stdout and 'Traceback' not in r.stderr
+
+
+# ------------------------------------------------------------------ where the section comes from
+def test_section_from_samples_events_or_interpolation():
+    t = np.arange(0, 1.0 + 1e-12, 1e-3)
+    x, v = np.sin(7 * t), np.cos(7 * t)
+    on_grid = np.array([0.1, 0.2, 0.3])
+    sec, how = ba.section_at(t, x, v, on_grid)
+    assert how == 'samples'
+    np.testing.assert_array_equal(sec[:, 0], x[[100, 200, 300]])
+    off_grid = np.array([1 / 30, 2 / 30, 3 / 30])
+    sec, how = ba.section_at(t, x, v, off_grid)
+    assert how == 'interpolated'
+    assert np.max(np.abs(sec[:, 0] - np.sin(7 * off_grid))) < 1e-4  # linear interpolation
+    events = np.column_stack([off_grid + 1e-9, np.sin(7 * off_grid), np.cos(7 * off_grid)])
+    events = np.vstack([events, [[0.5, 9.0, 9.0]]])   # an unrelated edge (a falling one)
+    sec, how = ba.section_at(t, x, v, off_grid, events)
+    assert how == 'events'
+    np.testing.assert_array_equal(sec, events[:3, 1:])
+    # an event missing for one start: not exact, fall back
+    _, how = ba.section_at(t, x, v, off_grid, events[1:])
+    assert how == 'interpolated'
+    assert ba._grid_repeat(1 / 30, 1e-3) == 3 and ba._grid_repeat(0.05, 1e-3) == 1
+
+
+def test_off_grid_period_is_flagged_and_events_make_it_exact():
+    """A P-1 motion sampled at 1 kHz under a 30 Hz wave: interpolation errors repeat every 3
+    periods; the simulator's force_change states give the exact section."""
+    Tq = 1 / 30
+    t = np.arange(0, 3.0 + 1e-12, 1e-3)
+    w = 2 * np.pi / Tq
+    # period-1 motion with a kink at each period start (as F_e switching on makes)
+    ph = np.mod(t, Tq)
+    x_r = 1e-4 * (ph / Tq) ** 2 * (1 - ph / Tq) + 1e-5 * np.sin(w * t)
+    v_r = np.gradient(x_r, t)
+    state = {'x_c': 1e-3 * t, 'x_m': 1e-3 * t + x_r, 'x_r': x_r, 'v_r': v_r,
+             'F_x': np.zeros_like(t)}
+    k = np.arange(0, 91)
+    coil_t = np.concatenate([k * Tq, (k + 0.5) * Tq])
+    coil_f = np.concatenate([np.full(k.size, 0.01), np.zeros(k.size)])
+    imp = {'rear_impact_start': k[:-1] * Tq + 0.3 * Tq}
+    s = ba.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
+                          impacts=imp, steady_periods=30)
+    assert s.section_method == 'interpolated'
+    assert any('interpolated' in n and 'every 3 periods' in n for n in s.notes)
+    assert 'UNRELIABLE' in ba.format_summary(s)
+    starts = k * Tq
+    exact = np.column_stack([starts, 1e-5 * np.sin(w * starts), np.full(starts.size, 0.0)])
+    exact[:, 2] = 0.0   # the same state at every start: period 1
+    s = ba.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
+                          impacts=imp, steady_periods=30, edge_states=exact)
+    assert s.section_method == 'events'
+    assert s.period.label == 'P-1-0-1'
+    assert 'UNRELIABLE' not in ba.format_summary(s)

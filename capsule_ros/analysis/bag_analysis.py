@@ -52,6 +52,7 @@ IMPACTS_TOPIC = '/capsule/impacts'
 PARAM_EVENTS_TOPIC = '/parameter_events'
 SIMULATOR_NODE = 'capsule_simulator'
 FRONT_IMPACT = 'front_impact_start'
+FORCE_CHANGE = 'force_change'
 REAR_IMPACT = 'rear_impact_start'
 #: quantities of capsule/state the analysis needs
 REQUIRED_STATE = ('x_c', 'x_m', 'x_r', 'v_r', 'F_x')
@@ -148,6 +149,50 @@ def poincare_section(t: np.ndarray, x_r: np.ndarray, v_r: np.ndarray,
         return np.empty((0, 2))
     at = at[(at >= t[0]) & (at <= t[-1])]
     return np.column_stack([np.interp(at, t, x_r), np.interp(at, t, v_r)])
+
+
+def section_at(t: np.ndarray, x_r: np.ndarray, v_r: np.ndarray, starts: np.ndarray,
+               edge_states: np.ndarray | None = None, tol: float = 1e-6
+               ) -> tuple[np.ndarray, str]:
+    """Poincare section at ``starts`` and how it was obtained.
+
+    ``'events'``: every start has a simulator ``force_change`` event (exact state) within
+    ``tol`` s; ``'samples'``: every start is a sample instant (within 1 ns); else
+    ``'interpolated'`` (linear between the samples around each start).
+    """
+    starts = np.asarray(starts, dtype=float)
+    if edge_states is not None and len(edge_states) and starts.size:
+        ev = np.asarray(edge_states, dtype=float)
+        order = np.argsort(ev[:, 0], kind='stable')
+        ev = ev[order]
+        idx = np.clip(np.searchsorted(ev[:, 0], starts), 1, len(ev) - 1) if len(ev) > 1 else \
+            np.zeros(starts.size, dtype=int)
+        best = idx.copy()
+        if len(ev) > 1:
+            left = idx - 1
+            best = np.where(np.abs(ev[left, 0] - starts) <= np.abs(ev[idx, 0] - starts), left, idx)
+        if np.all(np.abs(ev[best, 0] - starts) <= tol):
+            return ev[best, 1:3].copy(), 'events'
+    t = np.asarray(t, dtype=float)
+    section = poincare_section(t, x_r, v_r, starts)
+    if t.size:
+        j = np.clip(np.searchsorted(t, starts), 0, t.size - 1)
+        jl = np.clip(j - 1, 0, t.size - 1)
+        gap = np.minimum(np.abs(t[j] - starts), np.abs(t[jl] - starts))
+        if np.all(gap <= 1e-9):
+            return section, 'samples'
+    return section, 'interpolated'
+
+
+def _grid_repeat(period: float, dt: float, limit: int = 1000) -> int | None:
+    """Smallest q with q T a multiple of the sample period dt (None if none up to limit)."""
+    if not dt > 0:
+        return None
+    for q in range(1, limit + 1):
+        r = q * period / dt
+        if abs(r - round(r)) < 1e-6 * max(1.0, r):
+            return q
+    return None
 
 
 def impacts_per_period(starts: np.ndarray, event_times: np.ndarray) -> np.ndarray:
@@ -252,6 +297,8 @@ class Summary:
     rear_per_period: float | None
     impacts_recorded: bool
     notes: list[str] = field(default_factory=list)
+    #: how the section was taken: 'events' (exact), 'samples' (exact), 'interpolated', ''
+    section_method: str = ''
 
     @property
     def duration(self) -> float:
@@ -270,7 +317,8 @@ def analyze_series(t: np.ndarray, state: Mapping[str, np.ndarray], *, L: float, 
                    folds: Sequence[Fold], coil_t: np.ndarray | None = None,
                    coil_f: np.ndarray | None = None,
                    impacts: Mapping[str, np.ndarray] | None = None,
-                   steady_periods: int = 20, rtol: float = 1e-3) -> Summary:
+                   steady_periods: int = 20, rtol: float = 1e-3,
+                   edge_states: np.ndarray | None = None) -> Summary:
     """Summary of one run from arrays: ``state`` maps quantity names to arrays over ``t``.
 
     ``coil_t``/``coil_f``: ``coil/force`` stamps and values (None: take the edges of
@@ -294,6 +342,7 @@ def analyze_series(t: np.ndarray, state: Mapping[str, np.ndarray], *, L: float, 
         notes.append('no coil/force messages and no F_e: excitation period unknown')
     starts = np.empty(0)
     section = np.empty((0, 2))
+    how = ''
     pclass = None
     front_pp = rear_pp = None
     if exc is not None and exc.period:
@@ -302,7 +351,15 @@ def analyze_series(t: np.ndarray, state: Mapping[str, np.ndarray], *, L: float, 
         if starts.size >= 3:
             x_r = np.asarray(state['x_r'], dtype=float)
             v_r = np.asarray(state['v_r'], dtype=float)
-            section = poincare_section(t, x_r, v_r, starts)
+            section, how = section_at(t, x_r, v_r, starts, edge_states)
+            if how == 'interpolated':
+                q = _grid_repeat(exc.period, float(np.median(np.diff(t))))
+                notes.append('the period starts fall between capsule/state samples (T is not a '
+                             'multiple of the publish period) and the recording has no '
+                             'force_change events: the Poincare section is interpolated, so a '
+                             'motion may be reported with a multiple of its period'
+                             + (f' (the sampling repeats every {q} periods)' if q else '')
+                             + '; record with publish_rate a multiple of the frequency')
             win = (t >= starts[0]) & (t <= starts[-1])
             scale = (float(np.ptp(x_r[win])), float(np.ptp(v_r[win])))
             if impacts is not None:
@@ -326,7 +383,7 @@ def analyze_series(t: np.ndarray, state: Mapping[str, np.ndarray], *, L: float, 
         first_touch=first_touch(t, state['F_x']), folds=list(folds),
         crossings=fold_crossings(t, x_c, L, R, folds), excitation=exc, steady_starts=starts,
         section=section, period=pclass, front_per_period=front_pp, rear_per_period=rear_pp,
-        impacts_recorded=impacts is not None, notes=notes)
+        impacts_recorded=impacts is not None, notes=notes, section_method=how)
 
 
 # ------------------------------------------------------------------ reading a recording
@@ -380,6 +437,8 @@ class Recording:
     truncated: str | None              #: why reading stopped early (None: complete)
     messages: dict[str, list] = field(default_factory=dict)  #: (log_ns, msg) of extra topics
     paths: list[Path] = field(default_factory=list)          #: files read (split runs: several)
+    #: (t, x_r, v_r) of the simulator's ``force_change`` events, when it publishes them
+    edge_states: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     notes: list[str] = field(default_factory=list)
 
 
@@ -413,6 +472,7 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
     names: tuple[str, ...] | None = None
     coil: list[tuple[int, int, float]] = []          # (log, stamp, F_e)
     impacts: list[tuple[int, str, float]] = []       # (log, name, t)
+    edges: list[tuple[int, float, float, float]] = []  # force_change events: (log, t, x_r, v_r)
     events: list[Any] = []
     extras: dict[str, list] = {x: [] for x in extra}
     topics: dict[str, str] = {}
@@ -459,6 +519,11 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
                         except (KeyError, ValueError):
                             te = _stamp(msg.header) * 1e-9
                         impacts.append((log_ns, status.name, te))
+                        if status.name == FORCE_CHANGE:
+                            try:
+                                edges.append((log_ns, te, float(vals['x_r']), float(vals['v_r'])))
+                            except (KeyError, ValueError):
+                                pass
                 elif topic == PARAM_EVENTS_TOPIC:
                     events.append(msg)
         for w in caught:
@@ -496,8 +561,10 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
     for log_ns, name, te in impacts:
         if since_log is None or log_ns > since_log:
             imp.setdefault(name, []).append(te)
+    edge_states = np.array([e[1:] for e in edges if since_log is None or e[0] > since_log],
+                           dtype=float).reshape(-1, 3)
     rec = Recording(
-        path=paths[0], t=t * 1e-9, state={n: arr[:, i] for i, n in enumerate(names)},
+        path=paths[0], t=t * 1e-9, edge_states=edge_states, state={n: arr[:, i] for i, n in enumerate(names)},
         coil_t=np.asarray([c[1] for c in coil_kept], dtype=np.int64) * 1e-9,
         coil_f=np.asarray([c[2] for c in coil_kept], dtype=float),
         impacts={k: np.asarray(v) for k, v in imp.items()} if IMPACTS_TOPIC in topics else None,
@@ -633,7 +700,9 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
     if s.period is not None:
         paper = (f'; {s.period.paper_label} with front and rear swapped as the paper reads them'
                  if s.period.periodic and s.period.m != s.period.n else '')
-        lines.append(f'period class: {s.period.label} (P-l-m-n: m front impacts on the k1 '
+        doubt = (' UNRELIABLE (interpolated Poincare section, see the note)'
+                 if s.section_method == 'interpolated' else '')
+        lines.append(f'period class: {s.period.label}{doubt} (P-l-m-n: m front impacts on the k1 '
                      f'constraint, towards the head, n rear impacts on k2, in l periods{paper}; '
                      f'max normalized mismatch {s.period.mismatch:.2e})')
     if s.front_per_period is not None:

@@ -108,7 +108,7 @@ def cmd_analyze(args) -> int:
         summary = analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                                  coil_t=rec.coil_t if rec.coil_t.size else None, coil_f=rec.coil_f,
                                  impacts=rec.impacts, steady_periods=args.steady_periods,
-                                 rtol=args.tolerance)
+                                 rtol=args.tolerance, edge_states=rec.edge_states)
     try:
         print(format_summary(summary, rec, source), flush=True)
     except BrokenPipeError:  # `capsule-ros analyze RUN.mcap | head`
