@@ -8,6 +8,7 @@ and waits on the graph, never on fixed sleeps (except to observe an absence).
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -415,3 +416,26 @@ def test_simulator_restart_with_running_driver(launch, probe):
         if t in rows:
             assert rows[t][I['F_e']] == (0.025 if t % 50_000_000 < 25_000_000 else 0.0), t
     assert drv.alive() and sim2.alive()
+
+
+def test_fold_change_at_run_time_rebuilds_the_map(launch, probe):
+    """folds.height -> 0 while the capsule leans on the fold: the resistance vanishes."""
+    st = state_collector(probe)
+    clk = clock_collector(probe)
+    probe.backpressure([st, clk])
+    sim, _ = start_sim(launch, probe, {'real_time_factor': 1.0, 'initial_position': 0.0086,
+                                       'wait_for_recorder': True},
+                       {'amplitude': 0.010})
+    st.wait_for(lambda s: len(s) > 50, 90, 'states')
+    assert all(it[2][I['F_x']] < 0.0 for it in st.snapshot()[:50]), 'the head is on the fold'
+    (res,) = probe.set_parameters('capsule_simulator', {'folds.height': [0.0]})
+    assert res.successful, res.reason
+    # no fold: |F_x| below a micronewton (the equilibrium solve leaves ~1e-9 N), no pitch
+    flat = lambda it: abs(it[2][I['F_x']]) < 1e-6 and abs(it[2][I['gamma']]) < 1e-6  # noqa: E731
+    found = wait_until(lambda: re.search(r'new physical parameters in effect from t = ([\d.]+) s', sim.output()),
+                       60, 'the new map in effect')
+    t_swap = round(float(found.group(1)) * NS)
+    st.wait_for(lambda s: any(it[0] > t_swap + 100_000_000 for it in s), 30, 'states after the change')
+    after = [it for it in sorted(st.snapshot()) if it[0] > t_swap]
+    assert len(after) > 50 and all(flat(it) for it in after), 'flat from the change on'
+    assert all(abs(it[2][I['F_y']] - P.G) < 1e-6 * P.G for it in after)
