@@ -378,6 +378,7 @@ class Recorder(Node):
         topic = self._topics[name]
         if topic.subscription is not None:
             with self._lock:
+                self._take_queued()  # what arrived before is still written
                 self._pollers.pop(name, None)
                 self._poll_list = tuple(self._pollers.values())
                 (self._sub_node or self).destroy_subscription(topic.subscription)
@@ -427,6 +428,14 @@ class Recorder(Node):
                         count += 1
             self._progress_tick()
         return count
+
+    def _take_queued(self) -> None:
+        """Poll mode: write what is queued now (before a pause, split or unsubscribe)."""
+        if self._sub_node is not None:
+            try:
+                self._poll()
+            except Exception as exc:  # shutting down
+                self.get_logger().debug(f'poll: {exc}')
 
     def _drain_until_quiet(self, quiet: float = 0.2, longest: float = 1.0) -> None:
         """At shutdown: keep taking until nothing came for ``quiet`` s (at most ``longest`` s).
@@ -520,6 +529,7 @@ class Recorder(Node):
         response.message = 'already paused' if self._paused else 'paused'
         if not self._paused:
             with self._lock:
+                self._take_queued()  # what arrived before the pause is written
                 self._paused = True
                 self._writer.flush()
             self.get_logger().info('paused: messages are received but not written')
@@ -529,7 +539,9 @@ class Recorder(Node):
         response.success = True
         response.message = 'resumed' if self._paused else 'not paused'
         if self._paused:
-            self._paused = False
+            with self._lock:
+                self._take_queued()  # what arrived while paused is not written
+                self._paused = False
             self.get_logger().info('resumed')
         return response
 
@@ -541,6 +553,7 @@ class Recorder(Node):
             return response
         try:
             with self._lock:
+                self._take_queued()  # what arrived before the split goes to the old file
                 response.message = str(self._writer.split())
             response.success = True
         except Exception as exc:
