@@ -195,6 +195,10 @@ class SimCore:
         from ..model.dynamics import Dynamics
         self.dyn = Dynamics(self.params, self.rmap)
         self.reset()
+        # load the compiled kernel now (numba cache, ~0.5 s), not on the first real-time tick
+        s = self.state
+        samples = self.dyn.advance(s, s.t + 1e-6, forcing=[(s.t, 0.0)], sample_times=np.array([s.t + 1e-6])).samples
+        self.dyn.derived(samples, 0.0)
 
     def reset(self) -> None:
         self.state = self.dyn.initial_state(x_c=self.initial_position)
