@@ -51,16 +51,17 @@ def fig9(repeats: int = 3) -> None:
     st = ContinuationSettings()
     grid = pd_grid(5e-3, 60e-3, 0.2e-3)
     continuation(p, grid[:2], st, rmap)      # JIT warm
-    times, cont = [], None
+    times, cpus, cont = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cont = continuation(p, grid, st, rmap)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     n = len(cont.steps)
     print(f'Fig. 9 (h = 1.3 mm, {st.frequency:g} Hz, D = {st.duty:g}): {n} values of P_d '
           f'({n * st.n_periods} periods), crossed at {cont.critical * 1e3:.1f} mN after '
           f'{cont.before_crossing.label}; best {min(times):.2f} s, median '
-          f'{statistics.median(times):.2f} s (goal <= 2 s)')
+          f'{statistics.median(times):.2f} s wall, best {min(cpus):.2f} s CPU (goal <= 2 s)')
     env = dict(os.environ, MPLBACKEND='Agg', PYTHONPATH=str(ROOT))
     cmd = [sys.executable, '-m', 'capsule_ros.cli']    # this source tree
     with tempfile.TemporaryDirectory() as tmp:
