@@ -59,6 +59,8 @@ _SPECS = {s.name: s for s in PARAMETER_SPECS}
 MAX_RATE = 100_000.0
 #: a real-time tick later than this re-anchors the schedule instead of catching up in a burst
 MAX_LATENESS = 0.5
+#: wall seconds without a change of capsule_recorder/progress after which back-pressure is ignored
+PROGRESS_STALE = 5.0
 
 
 class Simulator(Node):
@@ -523,8 +525,8 @@ class Simulator(Node):
         period_ns = NS / self.core.grid.rate
         if self._progress_ns >= t_ns - self.lead * period_ns:
             return True
-        # a recorder that stopped reporting (e.g. not recording /clock) must not stall us
-        if time.monotonic() - self._progress_seen > 2.0:
+        # a recorder that stopped reporting (e.g. not recording /clock) must not stall us for ever
+        if time.monotonic() - self._progress_seen > PROGRESS_STALE:
             return True
         return False
 
