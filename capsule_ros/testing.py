@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import pytest
 
-__all__ = ['CapsuleRun', 'NodeProcess', 'Probe', 'Collector', 'wait_until', 'fresh_domain_id',
+__all__ = ['CapsuleRun', 'NodeProcess', 'Probe', 'Collector', 'wait_until', 'fresh_domain_id', 'param_text',
            'child_env', 'param_args']
 
 NODE_NAMES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver',
@@ -87,11 +87,11 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str = 'condit
         time.sleep(interval)
 
 
-def _param_text(value: Any) -> str:
+def param_text(value: Any) -> str:
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_param_text(v) for v in value) + ']'
+        return '[' + ','.join(param_text(v) for v in value) + ']'
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, str):
@@ -106,7 +106,7 @@ def param_args(node: str, params_file: str | os.PathLike | None,
     if params_file is not None:
         ros += ['--params-file', str(params_file)]
     for key, value in (params or {}).items():
-        ros += ['-p', f'{node}:{key}:={_param_text(value)}' if node else f'{key}:={_param_text(value)}']
+        ros += ['-p', f'{node}:{key}:={param_text(value)}' if node else f'{key}:={param_text(value)}']
     return ['--ros-args', *ros] if ros else []
 
 
@@ -142,8 +142,10 @@ class NodeProcess:
         return self.proc.poll() is None
 
     def output(self) -> str:
-        self._out.flush()
-        self._err.flush()
+        """What the process printed (stdout then stderr), also after :meth:`stop`."""
+        for fh in (self._out, self._err):
+            if not fh.closed:
+                fh.flush()
         return self.out_path.read_text(errors='replace') + self.err_path.read_text(errors='replace')
 
     def wait(self, timeout: float) -> int:
@@ -174,7 +176,7 @@ class NodeProcess:
 
 
 class Probe:
-    """An rclpy node with its own context, spun in a background thread."""
+    """In-process rclpy node (own context) spun in a thread; helpers for graph, topics, services."""
 
     def __init__(self, name: str = 'test_probe', domain_id: int | None = None) -> None:
         import rclpy
@@ -189,39 +191,68 @@ class Probe:
         self.node = rclpy.create_node(f'{name}_{os.getpid()}', context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
+        self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
         try:
             self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the spin
+        except (ExternalShutdownException, Exception):  # noqa: BLE001 - shutdown races
             pass
 
-    def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 20.0) -> None:
+    # --- graph -------------------------------------------------------------------
+    def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 15.0) -> None:
         wait_until(lambda: self.node.count_publishers(topic) >= count, timeout,
                    f'{count} publisher(s) on {topic}')
 
-    def wait_for_subscribers(self, topic: str, count: int = 1, timeout: float = 20.0) -> None:
+    def wait_for_subscribers(self, topic: str, count: int = 1, timeout: float = 15.0) -> None:
         wait_until(lambda: self.node.count_subscribers(topic) >= count, timeout,
                    f'{count} subscriber(s) on {topic}')
 
-    def wait_for_node(self, name: str, timeout: float = 20.0) -> None:
+    def wait_for_node(self, name: str, timeout: float = 15.0) -> None:
         wait_until(lambda: name in self.node.get_node_names(), timeout, f'node {name}')
 
-    def collect(self, topic: str, msg_type: Any, qos: Any = 10,
-                keep: Callable[[Any], Any] | None = None, raw: bool = False) -> 'Collector':
-        return Collector(self, topic, msg_type, qos, keep, raw)
+    # --- topics ------------------------------------------------------------------
+    def collect(self, topic: str, msg_type: Any, qos: Any = 10, keep: Callable[[Any], Any] | None = None,
+                raw: bool = False, stamp: Callable[[Any], int] | None = None) -> 'Collector':
+        """Subscribe and keep ``keep(msg)``; ``stamp(msg)`` (ns) feeds :meth:`backpressure`."""
+        col = Collector(self, topic, msg_type, qos, keep, raw, stamp)
+        return col
+
+    def backpressure(self, collectors: Sequence['Collector']) -> None:
+        """Act as a recorder for the simulator's back-pressure: publish ``capsule_recorder/progress``
+        = the oldest of the latest stamps the ``collectors`` have received, so a simulator running
+        as fast as possible never overruns this probe's keep-last-10 queues."""
+        from rosgraph_msgs.msg import Clock
+        pub = self.node.create_publisher(Clock, 'capsule_recorder/progress', 10)
+        watched = list(collectors)
+        state = {'sent': -1}
+        lock = threading.Lock()
+
+        def on_progress() -> None:
+            with lock:
+                latest = min(c.latest_ns for c in watched)
+                if latest != state['sent']:
+                    state['sent'] = latest
+                    msg = Clock()
+                    msg.clock.sec, msg.clock.nanosec = divmod(latest, 1_000_000_000)
+                    pub.publish(msg)
+
+        for c in watched:
+            c.on_stamp = on_progress
 
     def publisher(self, topic: str, msg_type: Any, qos: Any = 10):
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def publish_until_matched(self, pub, msg, subscribers: int = 1, timeout: float = 20.0) -> None:
+    def publish_until_matched(self, pub, msg, subscribers: int = 1, timeout: float = 15.0) -> None:
         wait_until(lambda: pub.get_subscription_count() >= subscribers, timeout,
                    f'{subscribers} subscriber(s) on {pub.topic_name}')
         pub.publish(msg)
 
-    def call(self, srv_type: Any, name: str, request: Any | None = None, timeout: float = 20.0) -> Any:
+    # --- services / parameters ---------------------------------------------------
+    def call(self, srv_type: Any, name: str, request: Any | None = None, timeout: float = 15.0) -> Any:
         client = self.node.create_client(srv_type, name)
         try:
             if not client.wait_for_service(timeout_sec=timeout):
@@ -232,14 +263,15 @@ class Probe:
         finally:
             self.node.destroy_client(client)
 
-    def set_parameters(self, node_name: str, values: Mapping[str, Any], timeout: float = 20.0) -> list[Any]:
+    def set_parameters(self, node_name: str, values: dict[str, Any], timeout: float = 15.0) -> list[Any]:
+        """Set parameters on another node; returns the SetParametersResult list."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
         return list(self.call(SetParameters, f'/{node_name}/set_parameters', req, timeout).results)
 
-    def get_parameters(self, node_name: str, names: Iterable[str], timeout: float = 20.0) -> list[Any]:
+    def get_parameters(self, node_name: str, names: Iterable[str], timeout: float = 15.0) -> list[Any]:
         from rcl_interfaces.srv import GetParameters
         from rclpy.parameter import parameter_value_to_python
         req = GetParameters.Request()
@@ -258,9 +290,12 @@ class Probe:
 class Collector:
     """Messages of one topic, appended by the probe's executor thread."""
 
-    def __init__(self, probe: Probe, topic: str, msg_type: Any, qos: Any,
-                 keep: Callable[[Any], Any] | None, raw: bool) -> None:
+    def __init__(self, probe: Probe, topic: str, msg_type: Any, qos: Any, keep: Callable[[Any], Any] | None,
+                 raw: bool, stamp: Callable[[Any], int] | None = None) -> None:
         self.probe = probe
+        self._stamp = stamp
+        self.latest_ns = -1
+        self.on_stamp: Callable[[], None] | None = None
         self.topic = topic
         self.items: list[Any] = []
         self.recv_times: list[float] = []
@@ -274,6 +309,10 @@ class Collector:
         with self._lock:
             self.items.append(item)
             self.recv_times.append(now)
+            if self._stamp is not None:
+                self.latest_ns = self._stamp(msg)   # the latest received (goes back after a reset)
+        if self.on_stamp is not None:
+            self.on_stamp()
 
     def __len__(self) -> int:
         with self._lock:
@@ -295,7 +334,7 @@ class Collector:
     def wait_for(self, predicate: Callable[[list[Any]], Any], timeout: float = 20.0, what: str = '') -> Any:
         return wait_until(lambda: predicate(self.snapshot()), timeout, what or f'messages on {self.topic}')
 
-    def wait_count(self, n: int, timeout: float = 20.0) -> list[Any]:
+    def wait_count(self, n: int, timeout: float = 60.0) -> list[Any]:
         self.wait_for(lambda items: len(items) >= n, timeout, f'{n} messages on {self.topic}')
         return self.snapshot()
 
@@ -348,7 +387,11 @@ class CapsuleRun:
         from sensor_msgs.msg import JointState
 
         self.probe = Probe('capsule_harness', self.domain_id)
-        self._states = self.probe.collect('capsule/state', JointState, 100, keep=state_dict)
+        self._states = self.probe.collect('capsule/state', JointState, 100, keep=state_dict,
+                                          stamp=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        if self.recording is None:
+            # no recorder: the harness itself holds the simulator back so it loses no state
+            self.probe.backpressure([self._states])
         sim_params = {'real_time_factor': float(rtf), 'publish_rate': float(rate), 'coil_sync': True,
                       **dict(overrides)}
         if self.recording is not None:

@@ -48,11 +48,14 @@ class ResistanceMap:
             object.__setattr__(self, name, arr)
         if n < 2 or not self.dx > 0.0:
             raise ValueError('a resistance map needs at least two nodes and dx > 0')
+        grid = self.x0 + self.dx * np.arange(n)
+        grid.flags.writeable = False
+        object.__setattr__(self, '_grid', grid)   # read by every at(): computed once
 
     @property
     def x(self) -> np.ndarray:
-        """Grid positions ``x_c`` [m]."""
-        return self.x0 + self.dx * np.arange(len(self.F_x))
+        """Grid positions ``x_c`` [m] (read-only)."""
+        return self._grid
 
     @property
     def x1(self) -> float:
@@ -107,6 +110,8 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
     from .contact import ContactModel
     from .equilibrium import EquilibriumSolver
 
+    if any(f.h == 0.0 for f in params.folds):   # a fold of height 0 is flat tissue
+        params = params.replace(folds=tuple(f for f in params.folds if f.h > 0.0))
     if not step > 0.0:
         raise ValueError(f'map step must be > 0, got {step!r}')
     solver = EquilibriumSolver(ContactModel(params), params.G, model=model)

@@ -11,7 +11,6 @@ schedule gives bit-identical states at any real-time factor.
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,18 +34,6 @@ DERIV_INDEX = tuple(STATE_NAMES.index(k) for k in STATE_NAMES if k in DERIVATIVE
 FLAT_DELTA0 = 2.3e-5
 
 
-class _GridCachedMap(ResistanceMap):
-    """A ResistanceMap whose grid ``x`` is computed once (it is read on every derived() call)."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        object.__setattr__(self, '_grid', self.x0 + self.dx * np.arange(len(self.F_x)))
-
-    @property
-    def x(self) -> np.ndarray:  # type: ignore[override]
-        return self._grid
-
-
 def load_map(params: CapsuleParams, model: str) -> ResistanceMap:
     """The resistance map: ``capsule_ros.mapcache.load_or_build`` (cached on disk), else flat tissue."""
     try:
@@ -57,7 +44,7 @@ def load_map(params: CapsuleParams, model: str) -> ResistanceMap:
         rmap = mapcache.load_or_build(params, model=model)
     else:
         rmap = ResistanceMap.flat_map(params.G, FLAT_DELTA0, model=model)
-    return _GridCachedMap(**{f.name: getattr(rmap, f.name) for f in dataclasses.fields(rmap)})
+    return rmap
 
 
 class ForceSchedule:
