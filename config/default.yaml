@@ -32,10 +32,19 @@ capsule_simulator:
     initial_position: 0.0       # x_c at t = 0 [m] (head-centre position, paper's x_c)
     publish_rate: 1000.0        # [Hz of simulation time]
     real_time_factor: 1.0       # 0 = as fast as possible
+    coil_sync: true             # never integrate past the latest coil/force stamp (deterministic)
+    recorder_lead: 8            # back-pressure: max. ticks ahead of capsule_recorder/progress (0: off)
+    wait_for_recorder: false    # hold at t = 0 until a recorder subscribes
+    end_time: 0.0               # stop and exit at this sim time [s] (0: run forever)
+    realtime_priority: 0        # SCHED_FIFO priority of the loop thread in real-time mode (0: off)
 
 coil_driver:
   ros__parameters:
     amplitude: 0.0              # P_d [N]
-    frequency: 20.0             # 1/T [Hz]
+    frequency: 20.0             # 1/T [Hz]  (Sec. 3.3 calibration: 25 Hz, D = 0.4; docs/sec33.md)
     duty_cycle: 0.5             # D
     enabled: true
+    lookahead: 0.25             # edges are published this far ahead of sim time [s]
+    max_ahead: 8                # at most this many messages later than sim time
+    hold_interval: 0.05         # a hold message this often while F_e is constant [s]
+    simulator_node: "capsule_simulator"   # wait until this node subscribes coil/force
