@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .argtypes import finite, positive
 from .config import load_capsule_params, parse_overrides
 from .model.params import Excitation, ParameterError
 
@@ -17,21 +18,9 @@ FORCE_CURVE_HEADER = ('x_c', 'F_x', 'F_y', 'M', 'delta_max', 'gamma')
 SIMULATE_COLUMNS = ('t', 'x_c', 'v_c', 'x_m', 'v_m', 'F_e', 'F_i', 'F_x', 'F_f', 'gamma')
 
 
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'must be finite, got {text!r}')
-    return value
-
-
-def _positive(text: str) -> float:
-    value = _finite(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f'must be > 0, got {text!r}')
-    return value
+# value types of the options (also used by the analysis subcommands as cli._finite, ...)
+_finite = finite
+_positive = positive
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:

@@ -15,7 +15,6 @@ with ``--summary``, prints what happened, read back from the recording.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import socket
@@ -28,6 +27,8 @@ from typing import Any, Sequence
 
 import yaml
 
+from .argtypes import finite, nonneg
+
 __all__ = ['add_arguments', 'run', 'main', 'pick_domain_id', 'summarize']
 
 #: simulator parameters besides the physical ones (``--set`` accepts these too)
@@ -36,21 +37,8 @@ SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real
 NODES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f'must be finite, got {text!r}')
-    return v
-
-
-def _nonneg(text: str) -> float:
-    v = _finite(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f'must be >= 0, got {text!r}')
-    return v
+_finite = finite
+_nonneg = nonneg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
