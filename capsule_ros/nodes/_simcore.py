@@ -180,7 +180,7 @@ class SimCore:
 
     def __post_init__(self) -> None:
         from ..model.dynamics import Dynamics
-        self.dyn = Dynamics(self.params, self.rmap)
+        self.dyn = Dynamics(self.params, self.rmap, rtol=1e-9, atol=1e-12)
         self.reset()
         # load the compiled kernel now (numba cache, ~0.5 s), not on the first real-time tick
         s = self.state
@@ -197,7 +197,7 @@ class SimCore:
         """New physics from the current state on (at a chunk boundary)."""
         from ..model.dynamics import Dynamics
         self.params, self.model, self.rmap = params, model, rmap
-        self.dyn = Dynamics(params, rmap)
+        self.dyn = Dynamics(params, rmap, rtol=1e-9, atol=1e-12)
 
     def set_rate(self, rate: float) -> None:
         """New publish rate from the next tick to compute on."""

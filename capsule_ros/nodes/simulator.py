@@ -127,6 +127,7 @@ class Simulator(Node):
         self._progress_seen = 0.0   # wall time of the last change of progress
         self._progress_pub = False
         self._published_ns = -1     # last tick published
+        self._clock_max_ns = -1     # latest /clock published since start or the last reset
         self._late_logged = 0
         self.ticks_published = 0
         self.handshake_waits = 0     # times the loop waited for a coil/force horizon
@@ -198,6 +199,10 @@ class Simulator(Node):
     def _on_progress(self, msg: Clock) -> None:
         with self._cv:
             ns = stamp_ns(msg.clock)
+            if ns > self._clock_max_ns:
+                # ahead of every /clock published since the last reset: a report of the old
+                # epoch still in flight (a reset just happened) -- it says nothing about this run
+                return
             if ns != self._progress_ns:
                 self._progress_ns = ns
                 self._progress_seen = time.monotonic()
@@ -388,6 +393,7 @@ class Simulator(Node):
                     self._progress_ns = -1
                     self._progress_seen = time.monotonic()
                     self._published_ns = -1
+                    self._clock_max_ns = -1
                     chunk = None
                     need_initial = True
                     self._reset_req = False
@@ -541,6 +547,8 @@ class Simulator(Node):
 
     # ------------------------------------------------------------------ publishing
     def _publish_clock(self, t_ns: int) -> None:
+        if t_ns > self._clock_max_ns:
+            self._clock_max_ns = t_ns
         sec, nsec = divmod(t_ns, NS)
         self.pub_clock.publish(self.t_clock.pack(sec, nsec))
 
@@ -569,6 +577,8 @@ class Simulator(Node):
         # eq. (25) F_x, F_y; eq. (26): M is about -y, so torque.y = -M
         self.pub_wrench.publish(self.t_wrench.pack(sec, nsec, row[_I_FX], row[_I_FY], -row[_I_M]))
         self.pub_state.publish(self.t_state.pack(sec, nsec, *row))
+        if t_ns > self._clock_max_ns:
+            self._clock_max_ns = t_ns
         self.pub_clock.publish(self.t_clock.pack(sec, nsec))
         self._published_ns = t_ns
         self.ticks_published += 1
