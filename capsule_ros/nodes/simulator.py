@@ -102,6 +102,7 @@ class Simulator(Node):
         except ParameterError as exc:
             raise ValueError(f'refused parameters: {exc}') from None
         self._ready = True
+        self._clock_max_ns = -1     # latest /clock published since start or the last reset
         self._init_io()
         if not self.wait_recorder:   # time zero at once; the dynamics (numba) load below takes a while
             self._publish_clock(0)
@@ -127,7 +128,6 @@ class Simulator(Node):
         self._progress_seen = 0.0   # wall time of the last change of progress
         self._progress_pub = False
         self._published_ns = -1     # last tick published
-        self._clock_max_ns = -1     # latest /clock published since start or the last reset
         self._late_logged = 0
         self.ticks_published = 0
         self.handshake_waits = 0     # times the loop waited for a coil/force horizon
