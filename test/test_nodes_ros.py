@@ -7,6 +7,7 @@ and waits on the graph, never on fixed sleeps (except to observe an absence).
 """
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import time
@@ -77,12 +78,16 @@ def test_forward_motion_crosses_fold_with_contract_signs_and_units(launch, probe
     wr = probe.collect('capsule/resisting_force', WrenchStamped, stamp=stamp_ns,
                        keep=lambda m: (stamp_ns(m), m.header.frame_id, m.wrench.force.x, m.wrench.force.y,
                                        m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z))
-    pitch = probe.collect('capsule/pitch', Float64, keep=lambda m: m.data)
+    # Float64 has no stamp: the k-th pitch is tick k (1 kHz from 0), which lets the probe's
+    # back-pressure cover this topic too (else a fast simulator overruns its keep-last-10 queue)
+    ticks = itertools.count()
+    pitch = probe.collect('capsule/pitch', Float64, keep=lambda m: m.data,
+                          stamp=lambda m: next(ticks) * 1_000_000)
     force = probe.collect('coil/force', WrenchStamped, keep=lambda m: (stamp_ns(m), m.wrench.force.x))
     events = probe.collect('capsule/impacts', DiagnosticArray,
                            keep=lambda m: (stamp_ns(m), [(s.name, {kv.key: float(kv.value) for kv in s.values})
                                                          for s in m.status]))
-    probe.backpressure([st, clk, pose, wr])
+    probe.backpressure([st, clk, pose, wr, pitch])
     sim, _ = start_sim(launch, probe, {'real_time_factor': 0.0, 'end_time': end, 'wait_for_recorder': True},
                           {'amplitude': 0.025})
     assert sim.wait(timeout=120) == 0, sim.output()
