@@ -37,22 +37,18 @@ SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real
 NODES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
-_finite = finite
-_nonneg = nonneg
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``capsule-ros run``."""
     p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: installed config/default.yaml)')
     p.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
                    help='simulator parameter override, e.g. --set folds.height=[0.0033] (repeatable)')
-    p.add_argument('--amplitude', type=_nonneg, help='coil driver P_d [N]')
-    p.add_argument('--frequency', type=_finite, help='coil driver frequency [Hz]')
-    p.add_argument('--duty-cycle', type=_finite, help='coil driver duty cycle D')
-    p.add_argument('--real-time-factor', '--rtf', type=_nonneg, dest='rtf',
+    p.add_argument('--amplitude', type=nonneg, help='coil driver P_d [N]')
+    p.add_argument('--frequency', type=finite, help='coil driver frequency [Hz]')
+    p.add_argument('--duty-cycle', type=finite, help='coil driver duty cycle D')
+    p.add_argument('--real-time-factor', '--rtf', type=nonneg, dest='rtf',
                    help='simulator real_time_factor (0 = as fast as possible)')
-    p.add_argument('--publish-rate', type=_finite, help='simulator publish_rate [Hz]')
-    p.add_argument('--duration', type=_nonneg, default=0.0,
+    p.add_argument('--publish-rate', type=finite, help='simulator publish_rate [Hz]')
+    p.add_argument('--duration', type=nonneg, default=0.0,
                    help='stop after this much sim time [s] (0 = until Ctrl-C)')
     p.add_argument('--record', metavar='FILE.mcap', help='record to this MCAP file (default: no recording)')
     p.add_argument('--topics', nargs='*', default=None, help='topics to record (default: all)')
@@ -61,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--log-dir', metavar='DIR', help='write each node\'s output to DIR/<node>.log '
                    '(default: the nodes print to this terminal)')
     p.add_argument('--summary', action='store_true', help='print a summary of the recording at the end')
-    p.add_argument('--timeout', type=_nonneg, default=0.0,
+    p.add_argument('--timeout', type=nonneg, default=0.0,
                    help='wall-clock limit [s]; 0 = none (stops everything, exit code 3)')
 
 
