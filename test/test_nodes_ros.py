@@ -408,11 +408,14 @@ def test_simulator_restart_with_running_driver(launch, probe):
     """A new simulator process (time back to zero) gets a fresh wave from the running driver."""
     clk = clock_collector(probe)
     st = state_collector(probe)
+    probe.backpressure([st, clk])   # the probe plays the recorder: the new run waits for it at t = 0
     sim, drv = start_sim(launch, probe, {'real_time_factor': 1.0}, {'amplitude': 0.025})
     clk.wait_for(lambda c: c and max(c) >= 200_000_000, 90, 'sim time 0.2 s')
     assert sim.stop() == 0
     n0 = len(st)
-    sim2 = launch('simulator', params={'real_time_factor': 1.0})
+    # wait_for_recorder: the new process holds at t = 0 until the probe has subscribed to it, so
+    # its first states are not published before discovery matched them
+    sim2 = launch('simulator', params={'real_time_factor': 1.0, 'wait_for_recorder': True})
     st.wait_for(lambda s: any(it[0] >= 200_000_000 for it in s[n0:] if it[0] < 10 * NS)
                 and any(it[0] == 0 for it in s[n0:]), 60, 'the new run past 0.2 s')
     rows = {t: row for t, _, row in st.snapshot()[n0:]}
