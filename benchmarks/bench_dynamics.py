@@ -26,21 +26,24 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'test'))
 
 from capsule_ros.model import _dynamics_kernel as K  # noqa: E402
-from capsule_ros.model.dynamics import Dynamics, forcing_from_excitation  # noqa: E402
-from capsule_ros.model.params import CapsuleParams, Excitation  # noqa: E402
+from capsule_ros.model.excitation import Excitation, forcing_between  # noqa: E402
+from capsule_ros.model.dynamics import Dynamics  # noqa: E402
+from capsule_ros.model.params import CapsuleParams  # noqa: E402
 from capsule_ros.model.resistance import ResistanceMap  # noqa: E402
 
 T_END = 15.0   # 300 periods of 20 Hz
 FIRST_USE = r'''
 import time
 t0 = time.perf_counter()
-from capsule_ros.model.dynamics import Dynamics, forcing_from_excitation
-from capsule_ros.model.params import CapsuleParams, Excitation
+from capsule_ros.model.excitation import forcing_between  # noqa: E402
+from capsule_ros.model.dynamics import Dynamics
+from capsule_ros.model.params import CapsuleParams
+from capsule_ros.model.excitation import Excitation
 from capsule_ros.model.resistance import ResistanceMap
 p = CapsuleParams()
 d = Dynamics(p, ResistanceMap.flat_map(p.G, 1e-4, -1.0, 1.0))
 t1 = time.perf_counter()
-d.advance(d.initial_state(), 0.1, forcing_from_excitation(Excitation(0.01, 20.0, 0.5), 0.0, 0.1),
+d.advance(d.initial_state(), 0.1, forcing_between(Excitation(0.01, 20.0, 0.5), 0.0, 0.1),
           [0.05, 0.1])
 t2 = time.perf_counter()
 print(f'{t1 - t0:.3f} {t2 - t1:.3f}')
@@ -88,7 +91,7 @@ def periods(p, maps, repeat):
     rows = []
     for name, rmap in maps:
         for P_d in (0.010, 0.015):
-            forcing = forcing_from_excitation(Excitation(P_d, 20.0, 0.5), 0.0, T_END)
+            forcing = forcing_between(Excitation(P_d, 20.0, 0.5), 0.0, T_END)
             for rtol, atol in ((1e-7, 1e-10), (1e-9, 1e-12)):
                 dyn = Dynamics(p, rmap, rtol=rtol, atol=atol)
                 run(dyn, forcing, times)
@@ -107,15 +110,15 @@ def per_call(p, rmap):
     dyn = Dynamics(p, rmap)
     n = 3000
     st = dyn.initial_state()
-    forcing = [forcing_from_excitation(exc, i * 1e-3, (i + 1) * 1e-3) for i in range(n)]
+    forcing = [forcing_between(exc, i * 1e-3, (i + 1) * 1e-3) for i in range(n)]
     samples = [np.array([(i + 1) * 1e-3]) for i in range(n)]
     t0 = time.process_time()
     for i in range(n):
         st = dyn.advance(st, (i + 1) * 1e-3, forcing[i], samples[i]).state
     t = time.process_time() - t0
-    one = dyn.advance(dyn.initial_state(), n * 1e-3, forcing_from_excitation(exc, 0.0, n * 1e-3))
+    one = dyn.advance(dyn.initial_state(), n * 1e-3, forcing_between(exc, 0.0, n * 1e-3))
     t1, _ = cpu_best(lambda: dyn.advance(dyn.initial_state(), n * 1e-3,
-                                         forcing_from_excitation(exc, 0.0, n * 1e-3)), 3)
+                                         forcing_between(exc, 0.0, n * 1e-3)), 3)
     print(f'  {n} calls: {t / n * 1e6:.1f} us per call (one 3 s call: {t1 * 1e3:.2f} ms, '
           f'i.e. {t1 / n * 1e6:.2f} us per simulated ms);  |x_c diff| = '
           f'{abs(st.x_c - one.state.x_c):.1e} m')
@@ -126,7 +129,7 @@ def versus_solve_ivp(p, rmap, quick):
     print('\n== accuracy and speed against plain solve_ivp (test/reference_dynamics.py) ==')
     P_d = 0.015
     t_end = 3.0 if quick else T_END
-    forcing = forcing_from_excitation(Excitation(P_d, 20.0, 0.5), 0.0, t_end)
+    forcing = forcing_between(Excitation(P_d, 20.0, 0.5), 0.0, t_end)
     times = np.arange(int(round(t_end / 0.05)) + 1) * 0.05
     tight = Dynamics(p, rmap, rtol=1e-13, atol=1e-16)
     truth = tight.advance(tight.initial_state(), t_end, forcing, times).samples

@@ -27,7 +27,7 @@ from typing import Any, Sequence
 
 import yaml
 
-from .argtypes import finite, nonneg
+from .cli.options import finite, nonneg
 
 __all__ = ['add_arguments', 'run', 'main', 'pick_domain_id', 'summarize']
 

@@ -14,8 +14,7 @@ def main() -> int:
     from .config import default_config_path, load_capsule_params
     from .mapcache import load_or_build
     from .model.dynamics import Dynamics
-    from .model.params import Excitation
-    from .model.dynamics import forcing_from_excitation
+    from .model.excitation import Excitation, forcing_between
 
     params = load_capsule_params(default_config_path())
     for model in ('G', 'T'):
@@ -23,7 +22,7 @@ def main() -> int:
     dyn = Dynamics(params, rmap)
     state = dyn.initial_state(0.0)
     exc = Excitation(0.02, 20.0, 0.3)
-    dyn.advance(state, 0.1, forcing_from_excitation(exc, 0.0, 0.1), [0.05, 0.1])
+    dyn.advance(state, 0.1, forcing_between(exc, 0.0, 0.1), [0.05, 0.1])
     print(f'[capsule_ros] kernels compiled and default maps cached in {time.perf_counter() - t0:.1f} s')
     return 0
 

@@ -7,8 +7,8 @@ import pytest
 from capsule_ros.config import load_capsule_params
 from capsule_ros.control import ClimberSettings, FoldClimber
 from capsule_ros.mapcache import load_or_build
-from capsule_ros.model.dynamics import Dynamics, forcing_from_excitation
-from capsule_ros.model.params import Excitation
+from capsule_ros.model.excitation import Excitation, forcing_between
+from capsule_ros.model.dynamics import Dynamics
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
@@ -24,7 +24,7 @@ def closed_loop(params, settings, t_max, dt=0.01):
     while state.t < t_max and state.x_c < end + 5e-3:
         exc = Excitation(cmd.amplitude, cmd.frequency, cmd.duty_cycle)
         t = state.t
-        f = forcing_from_excitation(exc, t - wave_start, t + dt - wave_start)
+        f = forcing_between(exc, t - wave_start, t + dt - wave_start)
         f[:, 0] += wave_start
         state = dyn.advance(state, t + dt, f).state
         new = ctl.update(state.t, state.x_c, float(rmap.at(state.x_c, 'F_x')))

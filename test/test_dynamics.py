@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from capsule_ros.model.dynamics import (EVENT_DTYPE, Dynamics, EventKind, State,
-                                        forcing_from_excitation, simulate)
-from capsule_ros.model.params import CapsuleParams, Excitation
+from capsule_ros.model.dynamics import EVENT_DTYPE, Dynamics, EventKind, State, simulate
+from capsule_ros.model.excitation import Excitation, forcing_between
+from capsule_ros.model.params import CapsuleParams
 from capsule_ros.model.resistance import ResistanceMap
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -181,7 +181,7 @@ def test_events_located_precisely():
     rmap = fold_like_map(p)
     dyn = Dynamics(p, rmap, rtol=1e-10, atol=1e-13)
     exc = Excitation(0.016, 20.0, 0.5)
-    res = dyn.advance(dyn.initial_state(1e-3), 0.5, forcing_from_excitation(exc, 0.0, 0.5))
+    res = dyn.advance(dyn.initial_state(1e-3), 0.5, forcing_between(exc, 0.0, 0.5))
     ev = res.events
     assert ev.dtype == EVENT_DTYPE
     assert np.all(np.diff(ev['t']) >= 0.0)
@@ -223,7 +223,7 @@ def test_events_located_precisely():
 def test_convergence_as_rtol_tightens():
     p = CapsuleParams()
     rmap = fold_like_map(p)
-    forcing = forcing_from_excitation(Excitation(0.012, 20.0, 0.5), 0.0, 1.0)
+    forcing = forcing_between(Excitation(0.012, 20.0, 0.5), 0.0, 1.0)
     t = np.linspace(0.0, 1.0, 41)
 
     def run(rtol):
@@ -241,7 +241,7 @@ def test_agrees_with_solve_ivp_reference():
     p = CapsuleParams()
     rmap = fold_like_map(p)
     T_end = 0.3
-    forcing = forcing_from_excitation(Excitation(0.012, 20.0, 0.5), 0.0, T_end)
+    forcing = forcing_between(Excitation(0.012, 20.0, 0.5), 0.0, T_end)
     t = np.linspace(0.0, T_end, 61)
     dyn = Dynamics(p, rmap, rtol=1e-10, atol=1e-13)
     res = dyn.advance(dyn.initial_state(), T_end, forcing, t)
@@ -265,12 +265,12 @@ def test_chunked_advance_matches_one_call():
     exc = Excitation(0.012, 20.0, 0.5)
     T_end = 0.2
     dyn = Dynamics(p, rmap)
-    whole = dyn.advance(dyn.initial_state(), T_end, forcing_from_excitation(exc, 0.0, T_end))
+    whole = dyn.advance(dyn.initial_state(), T_end, forcing_between(exc, 0.0, T_end))
     st = dyn.initial_state()
     evs = []
     for i in range(200):
         t0, t1 = i * 1e-3, (i + 1) * 1e-3
-        r = dyn.advance(st, t1, forcing_from_excitation(exc, t0, t1), np.array([t1]))
+        r = dyn.advance(st, t1, forcing_between(exc, t0, t1), np.array([t1]))
         assert r.samples[0, 0] == t1 and r.samples[0, 3] == r.state.x_c
         evs.append(r.events)
         st = r.state
@@ -290,7 +290,7 @@ def test_moves_forward_on_flat_tissue(P_d):
     assert 0.5 * P_d < p.mu * p.G
     dyn = Dynamics(p, flat(p))
     T = 0.05
-    res = dyn.advance(dyn.initial_state(), 3.0, forcing_from_excitation(
+    res = dyn.advance(dyn.initial_state(), 3.0, forcing_between(
         Excitation(P_d, 20.0, 0.5), 0.0, 3.0), np.arange(61) * T)
     adv = np.diff(res.samples[:, 3])
     assert np.all(adv[-20:] > 1e-5)
@@ -373,7 +373,7 @@ def test_random_regimes_run_clean():
         dyn = Dynamics(p, rmap, rtol=1e-8, atol=1e-11)
         t = np.linspace(0.0, 0.5, 11)
         res = dyn.advance(dyn.initial_state(float(rng.uniform(-0.002, 0.006))), 0.5,
-                          forcing_from_excitation(exc, 0.0, 0.5), t)
+                          forcing_between(exc, 0.0, 0.5), t)
         ev, s = res.events, res.samples
         assert np.all(np.isfinite(s)) and np.all(np.diff(ev['t']) >= 0.0)
         assert s[-1, 3] == res.state.x_c and s[-1, 1] == res.state.x_m

@@ -12,8 +12,7 @@ import numpy as np
 from conftest import DEFAULT_CONFIG, DOMAIN_ID, REPO, ros_env
 
 from capsule_ros.config import load_capsule_params
-from capsule_ros.model.dynamics import forcing_from_excitation
-from capsule_ros.model.params import Excitation
+from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.nodes._simcore import DERIV_INDEX, NS, STATE_NAMES, ForceSchedule, SimCore, load_map
 
 END = 0.3
@@ -62,7 +61,7 @@ def test_launcher_recording_has_every_published_message(tmp_path):
     params = load_capsule_params(DEFAULT_CONFIG)
     core = SimCore(params, 'G', load_map(params, 'G'), 0.0, 1000.0)
     sched = ForceSchedule()
-    edges = {round(t * NS): float(f) for t, f in forcing_from_excitation(Excitation(0.025, 20.0, 0.5), 0.0, 1.0)}
+    edges = {round(t * NS): float(f) for t, f in forcing_between(Excitation(0.025, 20.0, 0.5), 0.0, 1.0)}
     for t_ns, f in sorted(edges.items()):
         sched.receive(t_ns, f, 0)
     for m in msgs.get('/coil/force', []):   # what the recorder caught of the driver agrees with it

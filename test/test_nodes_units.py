@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from capsule_ros.model.dynamics import Dynamics, forcing_from_excitation
-from capsule_ros.model.params import CapsuleParams, Excitation, ParameterError
+from capsule_ros.model.excitation import Excitation, forcing_between
+from capsule_ros.model.dynamics import Dynamics
+from capsule_ros.model.params import CapsuleParams, ParameterError
 from capsule_ros.model.resistance import ResistanceMap
 from capsule_ros.nodes._simcore import (CHUNK_TICKS, NS, STATE_NAMES, ForceSchedule, SimCore, TickGrid)
 from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
@@ -114,7 +115,7 @@ def _core(rate: float = 1000.0) -> SimCore:
 
 def _schedule(ex: Excitation, t_end: float) -> ForceSchedule:
     s = ForceSchedule()
-    for t, f in forcing_from_excitation(ex, 0.0, t_end):
+    for t, f in forcing_between(ex, 0.0, t_end):
         s.receive(round(t * NS), float(f), 0)
     return s
 
@@ -152,7 +153,7 @@ def test_simcore_matches_one_shot_integration_and_is_deterministic():
     p = CapsuleParams()
     dyn = Dynamics(p, ResistanceMap.flat_map(p.G, 2.3e-5))
     ts = np.arange(501) / 1000.0
-    ref = dyn.advance(dyn.initial_state(0.0), 0.5, forcing_from_excitation(ex, 0.0, 0.5), ts).samples
+    ref = dyn.advance(dyn.initial_state(0.0), 0.5, forcing_between(ex, 0.0, 0.5), ts).samples
     i = STATE_NAMES.index('x_c')
     assert np.allclose(a[:, i], ref[:, 3], rtol=0, atol=1e-7)
     assert np.allclose(a[:, STATE_NAMES.index('v_m')], ref[:, 2], rtol=0, atol=1e-5)

@@ -116,7 +116,7 @@ def test_small_force_is_period_one_with_two_rear_impacts():
     period are on the rear (k2) spring: x_r turns negative twice, never exceeds g1."""
     from capsule_ros.mapcache import load_or_build
     from capsule_ros.model.dynamics import simulate
-    from capsule_ros.model.params import Excitation
+    from capsule_ros.model.excitation import Excitation
 
     p = fold_params()
     st = ContinuationSettings()
@@ -259,7 +259,7 @@ def test_steady_series_continues_the_recorded_motion(tmp_path):
 def test_command_line_defaults_are_the_library_defaults():
     """The same continuation from the CLI and from the library (chaotic stretches are
     sensitive to the last bit of a tolerance)."""
-    from capsule_ros.analysis.sec33_cli import _settings
+    from capsule_ros.cli.sec33 import _settings
     from capsule_ros.cli import build_parser
     for cmd in (['bifurcation', '--from', '0.005', '--to', '0.01', '--step', '0.001'],
                 ['critical-force', '--vary', 'folds.height', '0.001', '0.002', '0.001',

@@ -7,21 +7,9 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .bag_analysis import Summary
+from .figures import pyplot, save
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
-    return path
 
 
 def _shade_folds(ax, folds: Sequence, horizontal: bool = True) -> None:
@@ -33,7 +21,7 @@ def _shade_folds(ax, folds: Sequence, horizontal: bool = True) -> None:
 def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
                 s: Summary, title: str = '') -> list[Path]:
     """Four PNGs in ``out``: time series, phase portrait, resisting force, Poincare section."""
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out)
     paths = []
     x_c = np.asarray(state['x_c']) * 1e3
@@ -52,7 +40,7 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
     ax.set_title(title or 'capsule and inner mass (dashed: fold crossed)')
     ax.legend()
     ax.grid(alpha=0.3)
-    paths.append(_save(fig, out / 'time_series.png'))
+    paths.append(save(fig, out / 'time_series.png', dpi=110))
 
     fig, ax = plt.subplots(figsize=(6.5, 5))
     ax.plot(x_r, v_r, color='0.6', lw=0.4, label='whole run')
@@ -64,7 +52,7 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
     ax.set_title('phase portrait' + (f' ({s.period.label})' if s.period else ''))
     ax.legend()
     ax.grid(alpha=0.3)
-    paths.append(_save(fig, out / 'phase_portrait.png'))
+    paths.append(save(fig, out / 'phase_portrait.png', dpi=110))
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if 'F_resist' in state:
@@ -77,7 +65,7 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
     ax.set_title('resisting force against position')
     ax.legend()
     ax.grid(alpha=0.3)
-    paths.append(_save(fig, out / 'resisting_force.png'))
+    paths.append(save(fig, out / 'resisting_force.png', dpi=110))
 
     fig, ax = plt.subplots(figsize=(6.5, 5))
     exc = s.excitation
@@ -97,5 +85,5 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
         ax.text(0.5, 0.5, 'no excitation period starts in the recording', ha='center',
                 transform=ax.transAxes)
     ax.grid(alpha=0.3)
-    paths.append(_save(fig, out / 'poincare_section.png'))
+    paths.append(save(fig, out / 'poincare_section.png', dpi=110))
     return paths

@@ -6,21 +6,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
+from .figures import pyplot, save
 
 
-def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    _pyplot().close(fig)
-    return path
 
 
 def plot_force_curve(curves: Mapping[str, Mapping[str, np.ndarray]], path: str | Path,
@@ -29,7 +17,7 @@ def plot_force_curve(curves: Mapping[str, Mapping[str, np.ndarray]], path: str |
 
     ``curves`` maps a label (e.g. 'Analytical-G') to columns x_c, F_x, gamma, delta_max (SI).
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_f, ax_g, ax_d) = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
     colours = {'G': 'tab:red', 'T': 'tab:blue'}
     for label, c in curves.items():
@@ -50,12 +38,12 @@ def plot_force_curve(curves: Mapping[str, Mapping[str, np.ndarray]], path: str |
         ax.grid(alpha=0.3)
     ax_f.legend()
     ax_f.set_title('Resistance of the fold (shaded: fold extent)')
-    return _save(fig, path)
+    return save(fig, path, dpi=120)
 
 
 def plot_time_series(series: Mapping[str, np.ndarray], path: str | Path, title: str = '') -> Path:
     """x_c and x_m against time, and the phase portrait (x_r, v_r)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_t, ax_p) = plt.subplots(1, 2, figsize=(12, 4.5))
     t = np.asarray(series['t'])
     ax_t.plot(t, np.asarray(series['x_c']) * 1e3, color='tab:red', label='$x_c$ (shell)')
@@ -73,4 +61,4 @@ def plot_time_series(series: Mapping[str, np.ndarray], path: str | Path, title: 
     ax_p.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path, dpi=120)

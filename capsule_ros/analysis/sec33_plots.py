@@ -8,6 +8,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .classify import FAMILY_COLOURS, family_of_label, paper_label
+from .figures import pyplot, save
 from .sweep import Continuation
 
 __all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_portraits', 'plot_crossing',
@@ -32,20 +33,6 @@ def axis_unit(name: str) -> tuple[float, str]:
     return _UNITS.get(name, (1.0, f'{name} [SI]'))
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _save(fig, path: str | Path, dpi: int = 100) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    _pyplot().close(fig)
-    return path
 
 
 def _label_colours(labels: Sequence[str]) -> dict[str, str]:
@@ -65,7 +52,7 @@ def _label_colours(labels: Sequence[str]) -> dict[str, str]:
 def plot_bifurcation(cont: Continuation, path: str | Path, title: str = '',
                      paper_names: bool = False) -> Path:
     """Poincare section of ``v_r`` at ``t = nT`` against ``P_d``, coloured by class (Figs. 9-10)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     steps = [s for s in cont.steps if not s.crossed]
     colours = _label_colours([s.label for s in steps])
@@ -86,14 +73,14 @@ def plot_bifurcation(cont: Continuation, path: str | Path, title: str = '',
         ax.legend(fontsize=7, markerscale=3, ncol=2, loc='best')
     if title:
         ax.set_title(title, fontsize=9)
-    return _save(fig, path)
+    return save(fig, path, dpi=100)
 
 
 def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Mapping],
                         path: str | Path, title: str = '') -> Path:
     """Critical driven force against parameter ``name``; segments coloured by the class of
     the last motion before crossing (period-1 blue, period-2 green, irregular red)."""
-    plt = _pyplot()
+    plt = pyplot()
     fac, xlabel = axis_unit(name)
     x = np.asarray(values, dtype=float) * fac
     y = np.array([r['critical'] for r in results], dtype=float) * 1e3
@@ -116,13 +103,13 @@ def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Ma
         ax.legend(fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
-    return _save(fig, path)
+    return save(fig, path, dpi=100)
 
 
 def plot_portraits(items: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: str | Path) -> Path:
     """Per item a row: x_c (red) and x_m (blue) against t, and the phase portrait (x_r, v_r)
     (Figs. 9b-e); ``items`` = (title, series) with series from ``sweep.steady_series``."""
-    plt = _pyplot()
+    plt = pyplot()
     n = max(1, len(items))
     fig, axes = plt.subplots(n, 2, figsize=(9, 2.3 * n), squeeze=False)
     for (title, s), (ax_t, ax_p) in zip(items, axes):
@@ -138,7 +125,7 @@ def plot_portraits(items: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: 
         ax_p.grid(alpha=0.3)
     axes[-1][0].set_xlabel('time [s] (steady state, from the end of the run)')
     axes[-1][1].set_xlabel('$x_r$ [mm]')
-    return _save(fig, path, dpi=80)
+    return save(fig, path, dpi=80)
 
 
 def plot_crossing(under: tuple[str, Mapping[str, np.ndarray]],
@@ -147,7 +134,7 @@ def plot_crossing(under: tuple[str, Mapping[str, np.ndarray]],
     """Fig. 8b/c: x_c (red) and x_m (blue) against t under the boundary (the steady motion at
     the last P_d that did not cross) and over it (the run that crosses); dashed: the
     crossing position of x_c."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
     for ax, (title, s) in zip(axes, (under, over)):
         t = np.asarray(s['t'])
@@ -159,4 +146,4 @@ def plot_crossing(under: tuple[str, Mapping[str, np.ndarray]],
         ax.grid(alpha=0.3)
     axes[0].set_ylabel('displacement [mm]')
     axes[0].legend(fontsize=7)
-    return _save(fig, path, dpi=90)
+    return save(fig, path, dpi=90)

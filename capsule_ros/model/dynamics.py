@@ -54,11 +54,12 @@ from typing import Sequence
 import numpy as np
 
 from . import _dynamics_kernel as _k
-from .params import CapsuleParams, Excitation
+from .excitation import Excitation, forcing_between
+from .params import CapsuleParams
 from .resistance import ResistanceMap
 
 __all__ = ['State', 'EventKind', 'EVENT_DTYPE', 'AdvanceResult', 'Dynamics', 'DynamicsError',
-           'simulate', 'forcing_from_excitation', 'interaction_force']
+           'simulate', 'interaction_force']
 
 
 class DynamicsError(RuntimeError):
@@ -251,25 +252,6 @@ def interaction_force(p: CapsuleParams, x_r, v_r, cos_gamma):
             + np.where(rear, p.k2 * (x_r + p.g2 * cos_gamma), 0.0))
 
 
-def forcing_from_excitation(excitation: Excitation, t0: float, t1: float) -> np.ndarray:
-    """(n, 2) array of the eq. (28) force changes in ``(t0, t1]``, led by the value at t0.
-
-    Edge times are ``n T`` and ``(n + D) T`` computed from the period index (no drift
-    over long runs), and the value at ``t0`` comes from the same edge times, so a
-    ``t0`` exactly on an edge gets the value after it.
-    """
-    T = excitation.period
-    n = np.arange(math.floor(t0 / T) - 1, math.floor(t1 / T) + 2, dtype=np.float64)
-    times = np.empty(2 * n.size)
-    vals = np.empty(2 * n.size)
-    times[0::2], times[1::2] = n * T, (n + excitation.duty_cycle) * T
-    vals[0::2], vals[1::2] = excitation.amplitude, 0.0
-    before = np.nonzero(times <= t0)[0]
-    f0 = vals[before[-1]] if before.size else 0.0
-    keep = (times > t0) & (times <= t1)
-    return np.concatenate([[[t0, f0]], np.column_stack([times[keep], vals[keep]])])
-
-
 def simulate(params: CapsuleParams, rmap: ResistanceMap, excitation: Excitation,
              duration: float, x_c0: float = 0.0, sample_rate: float = 1000.0,
              **tol) -> dict[str, np.ndarray]:
@@ -286,7 +268,7 @@ def simulate(params: CapsuleParams, rmap: ResistanceMap, excitation: Excitation,
     n = int(math.floor(duration * sample_rate * (1.0 + 1e-12))) + 1
     t = np.arange(n) / sample_rate
     t = t[t <= duration]
-    forcing = forcing_from_excitation(excitation, 0.0, duration)
+    forcing = forcing_between(excitation, 0.0, duration)
     res = dyn.advance(dyn.initial_state(x_c0), duration, forcing, t)
     idx = np.searchsorted(forcing[:, 0], t, side='right') - 1
     f_e = forcing[np.maximum(idx, 0), 1]

@@ -8,11 +8,11 @@ so one parameters file feeds the command line and the nodes alike.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 __all__ = [
-    'Fold', 'CapsuleParams', 'Excitation', 'ParameterError', 'PARAMETER_SPECS',
+    'Fold', 'CapsuleParams', 'ParameterError', 'PARAMETER_SPECS',
     'ParamSpec', 'TABLE1',
 ]
 
@@ -200,45 +200,5 @@ def spec(name: str) -> ParamSpec:
     return _SPEC_BY_NAME[name]
 
 
-@dataclass(frozen=True)
-class Excitation:
-    """Square-wave excitation of eq. (28): ``F_e = P_d`` for ``mod(t, T) < D T``."""
-
-    amplitude: float = 0.0    #: P_d [N], >= 0
-    frequency: float = 20.0   #: 1/T [Hz], > 0
-    duty_cycle: float = 0.5   #: D, 0 < D < 1
-
-    def __post_init__(self) -> None:
-        checks = (('amplitude', self.amplitude, 0.0, False, 10.0),
-                  ('frequency', self.frequency, 0.0, True, 1e5),
-                  ('duty_cycle', self.duty_cycle, 0.0, True, 1.0))
-        for name, v, lo, lo_open, hi in checks:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ParameterError(f'{name} must be a finite number, got {v!r}')
-            if v < lo or (lo_open and v == lo) or v > hi or (name == 'duty_cycle' and v == hi):
-                raise ParameterError(f'{name} = {v!r} is out of range')
-
-    @property
-    def period(self) -> float:
-        return 1.0 / self.frequency
-
-    def force(self, t: float) -> float:
-        """Eq. (28) at time ``t`` (wave starting at t = 0).
-
-        Edge times are ``n T`` and ``(n + D) T`` computed from the period index, the
-        same numbers the integrator steps onto, so a time exactly on an edge is on
-        the side the edge begins (no ``fmod`` rounding).
-        """
-        T = self.period
-        n = math.floor(t / T)
-        if t >= (n + 1) * T:
-            n += 1
-        elif t < n * T:
-            n -= 1
-        return self.amplitude if t < (n + self.duty_cycle) * T else 0.0
-
-
 TABLE1 = CapsuleParams()
 
-# field names of CapsuleParams, for callers that iterate them
-PARAM_FIELDS = tuple(f.name for f in fields(CapsuleParams))

@@ -35,7 +35,9 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from ..model.params import Excitation, ParameterError  # noqa: E402
+from ..model.params import ParameterError  # noqa: E402
+
+from ..model.excitation import Excitation  # noqa: E402
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
 

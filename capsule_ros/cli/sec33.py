@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 
 from ..model.params import ParameterError
+from .common import add_config, params_from_args
+from .options import finite, positive
 
 __all__ = ['register', 'cmd_bifurcation', 'cmd_critical_force']
 
@@ -27,31 +29,25 @@ def _vary_names() -> tuple[str, ...]:
     return VARY_NAMES + tuple(s.name for s in PARAMETER_SPECS if s.name not in VARY_NAMES)
 
 
-def _cli():
-    from .. import cli
-    return cli
-
-
 def _add_excitation(p: argparse.ArgumentParser) -> None:
-    from .sweep import CALIBRATED_DUTY, CALIBRATED_FREQUENCY
-    f = _cli()
-    p.add_argument('--frequency', type=f._positive, default=CALIBRATED_FREQUENCY, metavar='HZ',
+    from ..analysis.sweep import CALIBRATED_DUTY, CALIBRATED_FREQUENCY
+    p.add_argument('--frequency', type=positive, default=CALIBRATED_FREQUENCY, metavar='HZ',
                    help=f'excitation frequency 1/T [Hz] (default {CALIBRATED_FREQUENCY:g}, calibrated, '
                         'docs/sec33.md)')
-    p.add_argument('--duty', type=f._finite, default=CALIBRATED_DUTY, metavar='D',
+    p.add_argument('--duty', type=finite, default=CALIBRATED_DUTY, metavar='D',
                    help=f'duty cycle D of eq. (28), 0 < D < 1 (default {CALIBRATED_DUTY:g}, calibrated)')
     p.add_argument('--periods', type=int, default=300, metavar='N',
                    help='excitation periods per value of P_d (default 300)')
     p.add_argument('--record', type=int, default=20, metavar='N',
                    help='last periods recorded and classified (default 20: 280 dropped)')
-    p.add_argument('--x0', type=f._finite, default=0.0, metavar='X',
+    p.add_argument('--x0', type=finite, default=0.0, metavar='X',
                    help='initial head-centre position x_c [m] (default 0)')
-    p.add_argument('--rtol', type=f._positive, default=1e-6, help='integrator rtol (default 1e-6)')
-    p.add_argument('--atol', type=f._positive, default=1e-9, help='integrator atol (default 1e-9)')
+    p.add_argument('--rtol', type=positive, default=1e-6, help='integrator rtol (default 1e-6)')
+    p.add_argument('--atol', type=positive, default=1e-9, help='integrator atol (default 1e-9)')
 
 
 def _settings(args):
-    from .sweep import ContinuationSettings
+    from ..analysis.sweep import ContinuationSettings
     return ContinuationSettings(frequency=args.frequency, duty=args.duty, n_periods=args.periods,
                                 n_record=args.record, x0=args.x0, rtol=args.rtol,
                                 atol=args.atol)
@@ -59,11 +55,11 @@ def _settings(args):
 
 def cmd_bifurcation(args) -> int:
     from ..mapcache import load_or_build
-    from .classify import paper_label
-    from .sec33_plots import plot_bifurcation
-    from .sweep import continuation, crossed_position, pd_grid, studied_fold
+    from ..analysis.classify import paper_label
+    from ..analysis.sec33_plots import plot_bifurcation
+    from ..analysis.sweep import continuation, crossed_position, pd_grid, studied_fold
 
-    params = _cli()._params(args)
+    params = params_from_args(args)
     settings = _settings(args)
     grid = pd_grid(args.pd_from, args.pd_to, args.pd_step)
     fold = studied_fold(params, settings.x0)
@@ -105,8 +101,8 @@ def cmd_bifurcation(args) -> int:
                     w.writerow(head + [k] + [repr(float(v)) for v in row])
         print(f'wrote {path}')
     if args.portrait:
-        from .sec33_plots import plot_portraits
-        from .sweep import steady_series
+        from ..analysis.sec33_plots import plot_portraits
+        from ..analysis.sweep import steady_series
         ok = [s for s in cont.steps if not s.crossed]
         if not ok:
             raise ParameterError('--portrait: no steady motion before the crossing')
@@ -120,8 +116,8 @@ def cmd_bifurcation(args) -> int:
                                      if args.plot else 'portraits.png')
         print(f'wrote {plot_portraits(items, out)}')
     if args.crossing_plot:
-        from .sec33_plots import plot_crossing
-        from .sweep import crossing_series, steady_series
+        from ..analysis.sec33_plots import plot_crossing
+        from ..analysis.sweep import crossing_series, steady_series
         before = cont.before_crossing
         if cont.critical is None or before is None:
             raise ParameterError('--crossing-plot: no crossing after a steady motion in the range')
@@ -143,9 +139,9 @@ def cmd_bifurcation(args) -> int:
 
 def cmd_critical_force(args) -> int:
     from concurrent.futures import ProcessPoolExecutor
-    from .classify import family_of_label, paper_label
-    from .sec33_plots import plot_critical_force
-    from .sweep import critical_force_tasks, pd_grid, run_sweep
+    from ..analysis.classify import family_of_label, paper_label
+    from ..analysis.sec33_plots import plot_critical_force
+    from ..analysis.sweep import critical_force_tasks, pd_grid, run_sweep
 
     name, lo, hi, step = args.vary
     try:
@@ -155,10 +151,10 @@ def cmd_critical_force(args) -> int:
     if name not in _vary_names():
         raise ParameterError(f'--vary: {name!r} is not one of {", ".join(_vary_names())}')
     values = pd_grid(lo, hi, step)
-    params = _cli()._params(args)
+    params = params_from_args(args)
     flat = params.to_flat()
     settings = _settings(args)
-    from .sweep import vary_params
+    from ..analysis.sweep import vary_params
     from ..model.params import CapsuleParams
     for v in (values[0], values[-1]):    # refuse a bad range before starting workers
         CapsuleParams.from_flat(vary_params(flat, name, v), strict=True)
@@ -207,16 +203,15 @@ def cmd_critical_force(args) -> int:
 
 def register(sub) -> None:
     """Add ``bifurcation`` and ``critical-force`` to the ``capsule-ros`` subparsers."""
-    f = _cli()
 
     p = sub.add_parser('bifurcation', help='forward continuation in P_d up to the fold crossing '
                                            '(Poincare section of v_r, Figs. 9-10)')
-    f._add_config(p)
-    p.add_argument('--from', dest='pd_from', type=f._finite, required=True, metavar='PD0',
+    add_config(p)
+    p.add_argument('--from', dest='pd_from', type=finite, required=True, metavar='PD0',
                    help='first P_d [N]')
-    p.add_argument('--to', dest='pd_to', type=f._finite, required=True, metavar='PD1',
+    p.add_argument('--to', dest='pd_to', type=finite, required=True, metavar='PD1',
                    help='last P_d [N] (the continuation stops earlier at the crossing)')
-    p.add_argument('--step', dest='pd_step', type=f._positive, required=True, metavar='DPD',
+    p.add_argument('--step', dest='pd_step', type=positive, required=True, metavar='DPD',
                    help='P_d step [N]')
     _add_excitation(p)
     p.add_argument('--csv', metavar='OUT.csv', help='CSV: ' + ','.join(BIFURCATION_HEADER))
@@ -224,7 +219,7 @@ def register(sub) -> None:
     p.add_argument('--paper-labels', action='store_true',
                    help="write labels in the paper's order (front and rear counts swapped, "
                         'see docs/sec33.md)')
-    p.add_argument('--portrait', type=f._finite, action='append', default=[], metavar='PD',
+    p.add_argument('--portrait', type=finite, action='append', default=[], metavar='PD',
                    help='also draw the steady time series and phase portrait at the computed '
                         'P_d nearest PD [N] (repeatable; Figs. 9b-e)')
     p.add_argument('--portrait-plot', metavar='OUT.png',
@@ -237,18 +232,18 @@ def register(sub) -> None:
 
     p = sub.add_parser('critical-force', help='critical driven force against a fold or tissue '
                                               'parameter (Figs. 8a, 11a, 12a, 13a)')
-    f._add_config(p)
+    add_config(p)
     p.add_argument('--vary', nargs=4, required=True, metavar=('NAME', 'FROM', 'TO', 'STEP'),
                    help='parameter (SI): ' + ', '.join(VARY_NAMES)
                         + ' or any other scalar model parameter (spring.stiffness, ...); '
                           'folds.* change the studied (first) fold')
-    p.add_argument('--pd-from', type=f._finite, default=5e-3, metavar='N',
+    p.add_argument('--pd-from', type=finite, default=5e-3, metavar='N',
                    help='first P_d of each continuation [N] (default 5e-3)')
-    p.add_argument('--pd-to', type=f._finite, default=100e-3, metavar='N',
+    p.add_argument('--pd-to', type=finite, default=100e-3, metavar='N',
                    help='give up above this P_d [N] (default 0.1)')
-    p.add_argument('--pd-step', type=f._positive, default=0.2e-3, metavar='N',
+    p.add_argument('--pd-step', type=positive, default=0.2e-3, metavar='N',
                    help='P_d step [N] (default 2e-4)')
-    p.add_argument('--coarse-step', type=f._finite, default=0.0, metavar='N',
+    p.add_argument('--coarse-step', type=finite, default=0.0, metavar='N',
                    help='coarse-to-fine search: coarse P_d step [N], a multiple of --pd-step '
                         '(default 0: the paper method, every step)')
     _add_excitation(p)

@@ -86,7 +86,7 @@ def resolve_bag(path: str | Path) -> list[Path]:
 
 
 def cmd_analyze(args) -> int:
-    from .bag_analysis import analyze_series, format_summary, load_recording, params_for, \
+    from ..analysis.bag_analysis import analyze_series, format_summary, load_recording, params_for, \
         write_topic_csv, BagAnalysisError
 
     topics = ['/' + t.strip().lstrip('/') for t in args.csv_topics.split(',') if t.strip()]
@@ -119,7 +119,7 @@ def cmd_analyze(args) -> int:
         try:
             out.mkdir(parents=True, exist_ok=True)
             if not args.no_plots:
-                from .bag_plots import write_plots
+                from ..analysis.bag_plots import write_plots
                 for path in write_plots(out, rec.t, rec.state, summary, title=bag.name):
                     print(f'wrote {path}')
             for topic in topics:

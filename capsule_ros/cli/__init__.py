@@ -1,0 +1,39 @@
+"""``capsule-ros``: the command line of capsule_ros (no ROS needed except for ``run``).
+
+One module per group of subcommands, each with ``register(subparsers)``; they
+import downward only (model, analysis, bag, launcher), never this package.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+from ..model.params import ParameterError
+from . import analyze, model, run, sec33
+
+__all__ = ['build_parser', 'main']
+
+#: the subcommand modules, in the order of ``capsule-ros --help``
+COMMAND_MODULES = (model, sec33, analyze, run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='capsule-ros',
+        description='Vibro-impact capsule robot crossing intestinal folds (Yan, Guo, Tian, Liu). '
+                    'All values SI: m, N, s, rad.')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+    for module in COMMAND_MODULES:
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ParameterError, ValueError, FileNotFoundError) as exc:
+        print(f'capsule-ros {args.command}: error: {exc}', file=sys.stderr)
+        return 2

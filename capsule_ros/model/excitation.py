@@ -1,0 +1,106 @@
+"""The square-wave excitation of eq. (28), in one place.
+
+``F_e(t) = P_d`` for ``mod(t, T) < D T`` and ``0`` otherwise.  Every user of the
+wave -- the integrator's forcing tables, the Sec. 3.3 sweeps and the coil
+driver's edge schedule -- takes its edge times from here.  Edges are computed
+from the period index (``n T`` and ``(n + D) T``), never by accumulating
+periods, so there is no drift over long runs and a time exactly on an edge is
+on the side the edge begins.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ParameterError
+
+NS = 1_000_000_000
+#: the largest stamp a ROS ``builtin_interfaces/Time`` can hold (sec is an int32) [ns]
+MAX_STAMP_NS = (2 ** 31 - 1) * NS + NS - 1
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """Eq. (28): amplitude ``P_d`` [N], frequency ``1/T`` [Hz], duty cycle ``D``."""
+
+    amplitude: float = 0.0    #: P_d [N], >= 0
+    frequency: float = 20.0   #: 1/T [Hz], > 0
+    duty_cycle: float = 0.5   #: D, 0 < D < 1
+
+    def __post_init__(self) -> None:
+        checks = (('amplitude', self.amplitude, 0.0, False, 10.0),
+                  ('frequency', self.frequency, 0.0, True, 1e5),
+                  ('duty_cycle', self.duty_cycle, 0.0, True, 1.0))
+        for name, v, lo, lo_open, hi in checks:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f'{name} must be a finite number, got {v!r}')
+            if v < lo or (lo_open and v == lo) or v > hi or (name == 'duty_cycle' and v == hi):
+                raise ParameterError(f'{name} = {v!r} is out of range')
+
+    @property
+    def period(self) -> float:
+        """T = 1/f [s]."""
+        return 1.0 / self.frequency
+
+    def force(self, t: float) -> float:
+        """Eq. (28) at time ``t`` (the wave starts a period at t = 0)."""
+        T = self.period
+        n = math.floor(t / T)
+        if t >= (n + 1) * T:
+            n += 1
+        elif t < n * T:
+            n -= 1
+        return self.amplitude if t < (n + self.duty_cycle) * T else 0.0
+
+
+def edge_times(period: float, duty: float, n0: int, n1: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rising (``n T``) and falling (``(n + D) T``) edge times of periods ``n0 .. n1-1`` [s]."""
+    k = np.arange(n0, n1, dtype=np.float64)
+    return k * period, (k + duty) * period
+
+
+def forcing_periods(amplitude: float, period: float, duty: float, n0: int, n1: int) -> np.ndarray:
+    """(2 (n1 - n0), 2) forcing table of eq. (28) for periods ``n0 .. n1-1``.
+
+    Rows ``(t, F_e)``: ``P_d`` from ``n T`` on, ``0`` from ``(n + D) T`` on -- the
+    table :meth:`capsule_ros.model.dynamics.Dynamics.advance` takes.
+    """
+    on, off = edge_times(period, duty, n0, n1)
+    f = np.empty((2 * on.size, 2))
+    f[0::2, 0], f[0::2, 1] = on, amplitude
+    f[1::2, 0], f[1::2, 1] = off, 0.0
+    return f
+
+
+def forcing_between(excitation: Excitation, t0: float, t1: float) -> np.ndarray:
+    """(n, 2) forcing table of the eq. (28) changes in ``(t0, t1]``, led by the value at ``t0``.
+
+    The value at ``t0`` comes from the same edge times, so a ``t0`` exactly on an
+    edge gets the value after it.
+    """
+    T = excitation.period
+    table = forcing_periods(excitation.amplitude, T, excitation.duty_cycle,
+                            math.floor(t0 / T) - 1, math.floor(t1 / T) + 2)
+    times, vals = table[:, 0], table[:, 1]
+    before = np.nonzero(times <= t0)[0]
+    f0 = vals[before[-1]] if before.size else 0.0
+    keep = (times > t0) & (times <= t1)
+    return np.concatenate([[[t0, f0]], table[keep]])
+
+
+def edge_ns(origin_ns: int, n: int, frequency: float, duty: float, falling: bool) -> int:
+    """Stamp [integer ns] of the rising (``falling`` false) or falling edge of period ``n``.
+
+    Used by the coil driver, which publishes the edges of eq. (28) as ROS stamps.
+    Raises :class:`ParameterError` when the stamp cannot be represented (a
+    frequency so low that its period overflows a ROS time).
+    """
+    x = (n + duty) if falling else n
+    t = x * NS / frequency
+    if not math.isfinite(t) or origin_ns + t > MAX_STAMP_NS:
+        raise ParameterError(f'frequency = {frequency!r} Hz: edge {n} of the wave is past the '
+                             'largest ROS time stamp')
+    return origin_ns + round(t)
+
