@@ -17,8 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,13 +26,14 @@ from typing import Any, Sequence
 import yaml
 
 from .cli.options import finite, nonneg
+from .processes import NodeProcess, child_env, node_command, pick_domain_id
+from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
-__all__ = ['add_arguments', 'run', 'main', 'pick_domain_id', 'summarize']
+__all__ = ['add_arguments', 'run', 'main', 'summarize']
 
 #: simulator parameters besides the physical ones (``--set`` accepts these too)
 SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
                       'recorder_lead', 'wait_for_recorder', 'end_time', 'realtime_priority'}
-NODES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,31 +58,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--summary', action='store_true', help='print a summary of the recording at the end')
     p.add_argument('--timeout', type=nonneg, default=0.0,
                    help='wall-clock limit [s]; 0 = none (stops everything, exit code 3)')
-
-
-def _domain_in_use(domain: int) -> bool:
-    """A participant of ``domain`` on this host holds its unicast discovery port (RTPS: 7410 + 250 d + 2 i)."""
-    for i in range(4):
-        port = 7400 + 250 * domain + 10 + 2 * i
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(('127.0.0.1', port))
-        except OSError:
-            return True
-        finally:
-            s.close()
-    return False
-
-
-def pick_domain_id(lo: int = 10, hi: int = 101) -> int:
-    """A domain id in [lo, hi] whose discovery ports look free, starting from a pid-based offset."""
-    n = hi - lo + 1
-    start = os.getpid() % n
-    for k in range(n):
-        d = lo + (start + k) % n
-        if not _domain_in_use(d):
-            return d
-    return lo + start
 
 
 def _default_config() -> Path:
@@ -121,31 +95,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         rec['output'] = str(Path(args.record).resolve())
         if args.topics:
             rec['topics'] = list(args.topics)
-    return {NODES['simulator']: sim, NODES['coil_driver']: drv, NODES['recorder']: rec}
-
-
-class _Child:
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path | None) -> None:
-        self.name = name
-        self.log = open(log_dir / f'{name}.log', 'wb') if log_dir else None
-        self.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
-                                     stdout=self.log or None, stderr=subprocess.STDOUT if self.log else None,
-                                     start_new_session=True)
-
-    def stop(self, timeout: float = 10.0) -> int:
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if self.proc.poll() is not None:
-                break
-            try:
-                self.proc.send_signal(sig)
-                self.proc.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                continue
-            except ProcessLookupError:
-                break
-        if self.log:
-            self.log.close()
-        return self.proc.returncode if self.proc.returncode is not None else -9
+    return {SIMULATOR_NODE: sim, COIL_DRIVER_NODE: drv, RECORDER_NODE: rec}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -161,10 +111,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     domain = args.domain_id if args.domain_id is not None else (
         int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
-    env = dict(os.environ)
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env = child_env(domain)
     log_dir = Path(args.log_dir) if args.log_dir else None
     if log_dir:
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -177,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
                        or {'/**': {'ros__parameters': {}}}, fh)
         override_file = fh.name
     names = (['recorder'] if args.record else []) + ['simulator', 'coil_driver']
-    children: list[_Child] = []
+    children: list[NodeProcess] = []
     t_start = time.monotonic()
     code = 0
     interrupted = False
@@ -190,9 +137,9 @@ def run(args: argparse.Namespace) -> int:
     old_term = signal.signal(signal.SIGTERM, _sigint)
     try:
         for name in names:
-            cmd = [sys.executable, '-m', f'capsule_ros.nodes.{name}', '--ros-args',
-                   '--params-file', str(config), '--params-file', override_file]
-            children.append(_Child(name, cmd, env, log_dir))
+            cmd = node_command(name, ['--ros-args', '--params-file', str(config),
+                                      '--params-file', override_file])
+            children.append(NodeProcess(name, cmd, log_dir, env, log_name=f'{name}.log'))
         sim = next(c for c in children if c.name == 'simulator')
         while not interrupted:
             if sim.proc.poll() is not None:

@@ -1,11 +1,11 @@
-"""The fold_climber rule (capsule_ros.control), closed loop with the real dynamics, no ROS."""
+"""The fold_climber rule (capsule_ros.sim.fold_climber), closed loop with the real dynamics, no ROS."""
 import math
 from pathlib import Path
 
 import pytest
 
 from capsule_ros.config import load_capsule_params
-from capsule_ros.control import ClimberSettings, FoldClimber
+from capsule_ros.sim.fold_climber import ClimberSettings, FoldClimber
 from capsule_ros.mapcache import load_or_build
 from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.model.dynamics import Dynamics

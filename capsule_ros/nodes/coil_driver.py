@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from ._common import declare, finite_float, ns_to_time, prepare_environment, run_node
@@ -36,116 +35,19 @@ from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from ..model.params import ParameterError  # noqa: E402
-
-from ..model.excitation import Excitation  # noqa: E402
+from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,  # noqa: E402
+                            COIL_FREQUENCY, SIMULATOR_NODE)
+from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, check_value  # noqa: E402
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
 
-NODE_NAME = 'coil_driver'
-#: upper frequency limit of this driver: 2 f messages per second of sim time must stay cheap
-MAX_FREQUENCY = 1000.0
-MAX_AMPLITUDE = 10.0
-NS = 1_000_000_000
-
-
-@dataclass(frozen=True)
-class Wave:
-    """What the driver should generate: eq. (28) or, when ``on`` is false, F_e = 0."""
-
-    amplitude: float = 0.0
-    frequency: float = 20.0
-    duty_cycle: float = 0.5
-    on: bool = True
-
-    @property
-    def active(self) -> bool:
-        return self.on and self.amplitude > 0.0
-
-
-def check_value(name: str, value: Any) -> float:
-    """Validate one of amplitude/frequency/duty_cycle; ParameterError names the value."""
-    v = finite_float(value)
-    if v is None:
-        raise ParameterError(f'{name} must be a finite number, got {value!r}')
-    if name == 'amplitude' and not 0.0 <= v <= MAX_AMPLITUDE:
-        raise ParameterError(f'amplitude = {v!r} N is out of range [0, {MAX_AMPLITUDE}]')
-    if name == 'frequency' and not 0.0 < v <= MAX_FREQUENCY:
-        raise ParameterError(f'frequency = {v!r} Hz is out of range (0, {MAX_FREQUENCY}]')
-    if name == 'duty_cycle' and not 0.0 < v < 1.0:
-        raise ParameterError(f'duty_cycle = {v!r} is out of range (0, 1)')
-    Excitation(**{name: v})  # the model's own check, eq. (28)
-    return v
-
-
-class WaveSchedule:
-    """Edges of eq. (28) in integer nanoseconds, generated in order, ahead of time (no ROS)."""
-
-    def __init__(self, wave: Wave, hold_interval_ns: int = 50_000_000) -> None:
-        self.wave = wave
-        self.pending: Wave | None = None
-        self.hold_interval_ns = int(hold_interval_ns)
-        self.restart(0)
-
-    def restart(self, t_ns: int) -> None:
-        """Start a fresh period (or hold) at ``t_ns``; nothing published counts any more."""
-        if self.pending is not None:
-            self.wave, self.pending = self.pending, None
-        self.origin_ns = int(t_ns)
-        self.n = 0                 # period (or hold) index since origin
-        self.falling = False       # next edge is the fall inside period n
-        self.next_ns = int(t_ns)   # stamp of the next message
-        self.published: list[int] = []
-
-    def request(self, wave: Wave) -> None:
-        """A new wave, used from the next period (or hold) start not yet published."""
-        self.pending = None if wave == self.wave else wave
-
-    def _period_start(self, n: int) -> int:
-        if self.wave.active:
-            return self.origin_ns + round(n * NS / self.wave.frequency)
-        return self.origin_ns + n * self.hold_interval_ns
-
-    def _emit(self) -> tuple[int, float]:
-        t = self.next_ns
-        if not self.falling and self.pending is not None:  # a period start: switch wave here
-            self.wave, self.pending = self.pending, None
-            self.origin_ns, self.n = t, 0
-        w = self.wave
-        if not w.active:
-            value = 0.0
-            self.n += 1
-            self.next_ns = self._period_start(self.n)
-        elif not self.falling:
-            value = w.amplitude                                               # eq. (28): P_d on [0, DT)
-            self.falling = True
-            self.next_ns = self.origin_ns + round((self.n + w.duty_cycle) * NS / w.frequency)
-        else:
-            value = 0.0                                                       # eq. (28): 0 on [DT, T)
-            self.falling = False
-            self.n += 1
-            self.next_ns = self._period_start(self.n)
-        self.published.append(t)
-        return t, value
-
-    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int) -> list[tuple[int, float]]:
-        """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``."""
-        self.published = [s for s in self.published if s > now_ns]
-        if now_ns > self.next_ns:  # fell behind (late start, no handshake): restart at now
-            self.restart(now_ns)
-        out: list[tuple[int, float]] = []
-        while self.next_ns <= now_ns + lookahead_ns and len(self.published) < max_ahead:
-            out.append(self._emit())
-        # always keep at least one message ahead of now, or a waiting simulator stalls
-        while not any(s > now_ns for s in self.published) and len(self.published) < max_ahead + 1:
-            out.append(self._emit())
-        return out
 
 
 class CoilDriver(Node):
     """rclpy node around :class:`WaveSchedule`."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+        super().__init__(COIL_DRIVER_NODE)
         if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
             self.set_parameters([Parameter('use_sim_time', value=True)])
         self.exit_code = 0
@@ -161,16 +63,16 @@ class CoilDriver(Node):
                                  lo=2, hi=9, integer=True)
         hold = declare(self, 'hold_interval', 0.05,
                        'sim time between hold messages while F_e is constant [s]', lo=1e-4, hi=100.0)
-        self.simulator_node = declare(self, 'simulator_node', 'capsule_simulator',
+        self.simulator_node = declare(self, 'simulator_node', SIMULATOR_NODE,
                                       'wait until this node subscribes coil/force (empty: any subscriber)')
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
-        self.pub = self.create_publisher(WrenchStamped, 'coil/force', 10)
+        self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, 10)
         self.msg = WrenchStamped()
         self.msg.header.frame_id = 'capsule'
-        for name in ('amplitude', 'frequency', 'duty_cycle'):
-            self.create_subscription(Float64, f'coil/{name}',
-                                     lambda m, n=name: self._on_topic(n, m.data), 10)
+        for name, topic in (('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY),
+                            ('duty_cycle', COIL_DUTY_CYCLE)):
+            self.create_subscription(Float64, topic, lambda m, n=name: self._on_topic(n, m.data), 10)
         self.spin_pause = 0.001   # [s] between callbacks: bounds the /clock work (see spin_with)
         self.matched = False
         self._last_match_check = 0.0

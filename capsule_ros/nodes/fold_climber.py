@@ -3,7 +3,7 @@
 Uses only the public topics: it reads ``capsule/pose`` (progress) and
 ``capsule/resisting_force`` (``force.x`` = F_x, contact with a fold) and writes
 ``coil/amplitude``, ``coil/duty_cycle`` and ``coil/frequency``.  The rule is
-:class:`capsule_ros.control.FoldClimber`; the parameters are its settings.
+:class:`capsule_ros.sim.fold_climber.FoldClimber`; the parameters are its settings.
 """
 from __future__ import annotations
 
@@ -18,7 +18,9 @@ from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..control import ClimberSettings, FoldClimber  # noqa: E402
+from ..sim.contract import (COIL_AMPLITUDE, COIL_DUTY_CYCLE, COIL_FREQUENCY, FOLD_CLIMBER_MODE,  # noqa: E402
+                            FOLD_CLIMBER_NODE, POSE, RESISTING_FORCE)
+from ..sim.fold_climber import ClimberSettings, FoldClimber  # noqa: E402
 
 _DOCS = {
     'frequency': ('excitation frequency [Hz]', 0.1, 1000.0),
@@ -36,7 +38,7 @@ _DOCS = {
 
 class FoldClimberNode(Node):
     def __init__(self) -> None:
-        super().__init__('fold_climber')
+        super().__init__(FOLD_CLIMBER_NODE)
         defaults = ClimberSettings()
         values = {}
         for f in fields(ClimberSettings):
@@ -47,12 +49,12 @@ class FoldClimberNode(Node):
         self._x = math.nan
         self._published = None
         self._subscribers = 0
-        self.pub_amp = self.create_publisher(Float64, 'coil/amplitude', 10)
-        self.pub_duty = self.create_publisher(Float64, 'coil/duty_cycle', 10)
-        self.pub_freq = self.create_publisher(Float64, 'coil/frequency', 10)
-        self.pub_mode = self.create_publisher(String, 'fold_climber/mode', 10)
-        self.create_subscription(PoseStamped, 'capsule/pose', self._on_pose, 10)
-        self.create_subscription(WrenchStamped, 'capsule/resisting_force', self._on_force, 10)
+        self.pub_amp = self.create_publisher(Float64, COIL_AMPLITUDE, 10)
+        self.pub_duty = self.create_publisher(Float64, COIL_DUTY_CYCLE, 10)
+        self.pub_freq = self.create_publisher(Float64, COIL_FREQUENCY, 10)
+        self.pub_mode = self.create_publisher(String, FOLD_CLIMBER_MODE, 10)
+        self.create_subscription(PoseStamped, POSE, self._on_pose, 10)
+        self.create_subscription(WrenchStamped, RESISTING_FORCE, self._on_force, 10)
         self.add_on_set_parameters_callback(self._on_set)
         self.create_timer(0.1, self._republish)
         self.get_logger().info(f'fold_climber: {self.logic.s}')

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ._common import declare, prepare_environment, run_node
+from ..sim.contract import CLOCK, REPLAY_NODE
 
 prepare_environment()
 from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
@@ -59,8 +60,8 @@ from ..bag.reader import NotMcapError, TruncatedBagWarning, read_raw_messages, s
 
 __all__ = ['Replay', 'main', 'qos_from_offers']
 
-NODE_NAME = 'capsule_replay'
-CLOCK_TOPIC = '/clock'
+NODE_NAME = REPLAY_NODE
+CLOCK_TOPIC = CLOCK
 PROGRESS_TOPIC = '/capsule_recorder/progress'
 _CLOCK_LE = struct.Struct('<iI')
 _CLOCK_BE = struct.Struct('>iI')

@@ -1,0 +1,118 @@
+"""The coil driver's schedule of eq. (28) edges, in integer nanoseconds, without ROS.
+
+The driver publishes the *edges* of the square wave ahead of time ("``F_e``
+holds from this stamp on").  :class:`WaveSchedule` generates them in order from
+the period index (:func:`capsule_ros.model.excitation.edge_ns`, the one place
+of eq. (28)), switches to a requested new wave at the first period start not
+yet published, and restarts with a fresh period after a time jump backwards.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from ..model.excitation import NS, Excitation, edge_ns
+from ..model.params import ParameterError
+from ..validation import finite_float
+
+__all__ = ['Wave', 'WaveSchedule', 'check_value', 'MAX_AMPLITUDE', 'MAX_FREQUENCY', 'MIN_FREQUENCY', 'NS']
+
+#: upper frequency limit of the driver: 2 f messages per second of sim time must stay cheap
+MAX_FREQUENCY = 1000.0
+#: lower limit: a period of at most 1000 s keeps every edge stamp far inside a ROS time
+MIN_FREQUENCY = 1e-3
+MAX_AMPLITUDE = 10.0
+
+
+@dataclass(frozen=True)
+class Wave:
+    """What the driver should generate: eq. (28) or, when ``on`` is false, F_e = 0."""
+
+    amplitude: float = 0.0
+    frequency: float = 20.0
+    duty_cycle: float = 0.5
+    on: bool = True
+
+    @property
+    def active(self) -> bool:
+        return self.on and self.amplitude > 0.0
+
+
+def check_value(name: str, value: Any) -> float:
+    """Validate one of amplitude/frequency/duty_cycle; ParameterError names the value."""
+    v = finite_float(value)
+    if v is None:
+        raise ParameterError(f'{name} must be a finite number, got {value!r}')
+    if name == 'amplitude' and not 0.0 <= v <= MAX_AMPLITUDE:
+        raise ParameterError(f'amplitude = {v!r} N is out of range [0, {MAX_AMPLITUDE}]')
+    if name == 'frequency' and not MIN_FREQUENCY <= v <= MAX_FREQUENCY:
+        raise ParameterError(f'frequency = {v!r} Hz is out of range [{MIN_FREQUENCY}, {MAX_FREQUENCY}] '
+                             '(a period must fit ROS time stamps)')
+    if name == 'duty_cycle' and not 0.0 < v < 1.0:
+        raise ParameterError(f'duty_cycle = {v!r} is out of range (0, 1)')
+    Excitation(**{name: v})  # the model's own check, eq. (28)
+    return v
+
+
+class WaveSchedule:
+    """Edges of eq. (28) in integer nanoseconds, generated in order, ahead of time (no ROS)."""
+
+    def __init__(self, wave: Wave, hold_interval_ns: int = 50_000_000) -> None:
+        self.wave = wave
+        self.pending: Wave | None = None
+        self.hold_interval_ns = int(hold_interval_ns)
+        self.restart(0)
+
+    def restart(self, t_ns: int) -> None:
+        """Start a fresh period (or hold) at ``t_ns``; nothing published counts any more."""
+        if self.pending is not None:
+            self.wave, self.pending = self.pending, None
+        self.origin_ns = int(t_ns)
+        self.n = 0                 # period (or hold) index since origin
+        self.falling = False       # next edge is the fall inside period n
+        self.next_ns = int(t_ns)   # stamp of the next message
+        self.published: list[int] = []
+
+    def request(self, wave: Wave) -> None:
+        """A new wave, used from the next period (or hold) start not yet published."""
+        self.pending = None if wave == self.wave else wave
+
+    def _period_start(self, n: int) -> int:
+        if self.wave.active:
+            return edge_ns(self.origin_ns, n, self.wave.frequency, self.wave.duty_cycle, falling=False)
+        return self.origin_ns + n * self.hold_interval_ns
+
+    def _emit(self) -> tuple[int, float]:
+        t = self.next_ns
+        if not self.falling and self.pending is not None:  # a period start: switch wave here
+            self.wave, self.pending = self.pending, None
+            self.origin_ns, self.n = t, 0
+        w = self.wave
+        if not w.active:
+            value = 0.0
+            self.n += 1
+            self.next_ns = self._period_start(self.n)
+        elif not self.falling:
+            value = w.amplitude                                               # eq. (28): P_d on [0, DT)
+            self.falling = True
+            self.next_ns = edge_ns(self.origin_ns, self.n, w.frequency, w.duty_cycle, falling=True)
+        else:
+            value = 0.0                                                       # eq. (28): 0 on [DT, T)
+            self.falling = False
+            self.n += 1
+            self.next_ns = self._period_start(self.n)
+        self.published.append(t)
+        return t, value
+
+    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int) -> list[tuple[int, float]]:
+        """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``."""
+        self.published = [s for s in self.published if s > now_ns]
+        if now_ns > self.next_ns:  # fell behind (late start, no handshake): restart at now
+            self.restart(now_ns)
+        out: list[tuple[int, float]] = []
+        while self.next_ns <= now_ns + lookahead_ns and len(self.published) < max_ahead:
+            out.append(self._emit())
+        # always keep at least one message ahead of now, or a waiting simulator stalls
+        while not any(s > now_ns for s in self.published) and len(self.published) < max_ahead + 1:
+            out.append(self._emit())
+        return out

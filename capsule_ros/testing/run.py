@@ -1,0 +1,163 @@
+"""One controller test's simulated intestine: simulator + coil driver (+ recorder) as processes."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from ..processes import NodeProcess, child_env, fresh_domain_id, param_args
+from ..sim.contract import COIL_AMPLITUDE, COIL_DUTY_CYCLE, COIL_FREQUENCY, EXECUTABLES, STATE
+from .probe import Probe, state_dict, wait_until
+
+__all__ = ['CapsuleRun']
+
+
+class CapsuleRun:
+    """Simulator + coil driver (+ recorder) of one test, on a domain of their own."""
+
+    def __init__(self, log_dir: Path, params_file: str | os.PathLike | None = None,
+                 overrides: Mapping[str, Any] | None = None, record: bool = True,
+                 recording: Path | None = None, real_time_factor: float = 0.0,
+                 publish_rate: float = 1000.0, keep_history: int = 200_000,
+                 startup_timeout: float = 60.0) -> None:
+        from ..config import default_config_path
+        from ..nodes._common import prepare_environment
+
+        prepare_environment()
+        self.domain_id = fresh_domain_id()
+        self.env = child_env(self.domain_id)
+        self.log_dir = Path(log_dir)
+        self.params_file = Path(params_file) if params_file else default_config_path()
+        self.recording = recording if record else None
+        self.processes: list[NodeProcess] = []
+        self.probe: Probe | None = None
+        self._history_cap = keep_history
+        try:
+            self._start(overrides or {}, real_time_factor, publish_rate, startup_timeout)
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ start / stop
+    def _start_node(self, name: str, params: Mapping[str, Any], params_file: Path | None) -> NodeProcess:
+        proc = NodeProcess.node(name, param_args(EXECUTABLES.get(name, ''), params_file, params),
+                                self.log_dir, self.env, cwd=self.log_dir)
+        self.processes.append(proc)
+        return proc
+
+    def _start(self, overrides: Mapping[str, Any], rtf: float, rate: float, timeout: float) -> None:
+        from std_msgs.msg import Float64
+        from sensor_msgs.msg import JointState
+
+        self.probe = Probe('capsule_harness', self.domain_id)
+        self._states = self.probe.collect(STATE, JointState, 100, keep=state_dict,
+                                          stamp=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        if self.recording is None:
+            # no recorder: the harness itself holds the simulator back so it loses no state
+            self.probe.backpressure([self._states])
+        sim_params = {'real_time_factor': float(rtf), 'publish_rate': float(rate), 'coil_sync': True,
+                      **dict(overrides)}
+        if self.recording is not None:
+            self.recording.parent.mkdir(parents=True, exist_ok=True)
+            self._start_node('recorder', {'output': str(self.recording)}, None)
+            sim_params['wait_for_recorder'] = True
+        self.simulator = self._start_node('simulator', sim_params, self.params_file)
+        self.coil_driver = self._start_node('coil_driver', {'amplitude': 0.0}, self.params_file)
+        self._pubs = {name: self.probe.publisher(topic, Float64) for name, topic in (
+            ('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY), ('duty_cycle', COIL_DUTY_CYCLE))}
+        try:
+            for pub in self._pubs.values():
+                wait_until(lambda: pub.get_subscription_count() >= 1 or self._died(), timeout,
+                           f'coil driver subscribing to {pub.topic_name}')
+            self._states.wait_for(lambda items: items or self._died(), timeout,
+                                  'the first capsule/state from the simulator')
+            if self._died():
+                raise RuntimeError(self._death_report())
+        except AssertionError as exc:
+            raise RuntimeError(f'{exc}\n{self._death_report()}') from None
+
+    def _died(self) -> bool:
+        return any(not p.alive() for p in self.processes)
+
+    def _death_report(self) -> str:
+        lines = []
+        for p in self.processes:
+            state = 'running' if p.alive() else f'exited with {p.proc.returncode}'
+            lines.append(f'--- {p.name} ({state}) ---\n{p.output()[-3000:]}')
+        return '\n'.join(lines)
+
+    def close(self) -> None:
+        """Stop every process (recorder last, so it records the end) and the probe."""
+        for proc in sorted(self.processes, key=lambda p: p.name == 'recorder'):
+            proc.stop()
+        if self.probe is not None:
+            self.probe.close()
+            self.probe = None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def node(self):
+        """The test's own rclpy node (publish, subscribe, call services from the test)."""
+        return self.probe.node
+
+    def start_controller(self, cmd: Sequence[str] | str, params: Mapping[str, Any] | None = None) -> NodeProcess:
+        """Start a controller as a separate process on this run's domain.
+
+        ``cmd`` is a capsule_ros executable name (e.g. ``'fold_climber'``) or a full
+        command line (a list) of your own.
+        """
+        if isinstance(cmd, str):
+            return self._start_node(cmd, params or {}, None)
+        proc = NodeProcess(Path(cmd[0]).name, [*cmd, *param_args('', None, params)], self.log_dir, self.env,
+                           cwd=self.log_dir)
+        self.processes.append(proc)
+        return proc
+
+    def set_excitation(self, amplitude: float | None = None, frequency: float | None = None,
+                       duty_cycle: float | None = None) -> None:
+        """Publish excitation settings on coil/amplitude, coil/frequency, coil/duty_cycle."""
+        from std_msgs.msg import Float64
+        for name, value in (('frequency', frequency), ('duty_cycle', duty_cycle), ('amplitude', amplitude)):
+            if value is not None:
+                self._pubs[name].publish(Float64(data=float(value)))
+
+    def latest(self) -> dict[str, float] | None:
+        """The newest capsule/state as a dict (x_c, v_c, x_m, ..., gamma, t), or None."""
+        return self._states.last()
+
+    def history(self) -> list[dict[str, float]]:
+        """Every capsule/state received so far (oldest first)."""
+        return self._states.snapshot()
+
+    def run_until(self, condition: Callable[[dict[str, float]], bool], sim_time: float,
+                  wall_timeout: float | None = None) -> dict[str, float]:
+        """Wait until ``condition(state)`` holds; AssertionError once ``sim_time`` s passed.
+
+        ``sim_time`` is counted from now, in simulation time.  Returns the first
+        state for which the condition held.
+        """
+        start = self.latest()
+        t0 = start['t'] if start else 0.0
+        wall_timeout = wall_timeout if wall_timeout is not None else max(60.0, 20.0 * sim_time)
+        seen = [0]
+        deadline = time.monotonic() + wall_timeout
+        while True:
+            items = self._states.snapshot()
+            for s in items[seen[0]:]:
+                if s['t'] >= t0 and condition(s):
+                    return s
+                if s['t'] > t0 + sim_time:
+                    raise AssertionError(
+                        f'condition not met within {sim_time} s of simulation time '
+                        f'(t = {s["t"]:.3f} s, x_c = {s.get("x_c", float("nan")):.5f} m)')
+            seen[0] = len(items)
+            if len(items) > self._history_cap:
+                self._states.clear()
+                seen[0] = 0
+            if self._died():
+                raise AssertionError(f'a node died during the run:\n{self._death_report()}')
+            if time.monotonic() > deadline:
+                last = items[-1] if items else None
+                raise AssertionError(f'wall-clock timeout ({wall_timeout} s) at state {last}')
+            time.sleep(0.005)
