@@ -1,9 +1,16 @@
 """ament_python package definition of capsule_ros (works with colcon and with pip)."""
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'capsule_ros'
+#: the node executables (``ros2 run capsule_ros <name>``), see capsule_ros/sim/contract.py EXECUTABLES
+NODES = ('simulator', 'coil_driver', 'recorder', 'replay', 'fold_climber')
+#: pip ignores setup.cfg's install_scripts, so a wheel (pip install ., scripts/setup) also carries
+#: <prefix>/lib/capsule_ros/<name>, where ros2 run and launch_ros look; colcon's setup.py install
+#: honours setup.cfg and puts the console scripts there itself
+WHEEL = any(cmd in sys.argv for cmd in ('bdist_wheel', 'editable_wheel'))
 
 setup(
     name=PACKAGE,
@@ -14,7 +21,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
-    ],
+    ] + ([('lib/' + PACKAGE, ['libexec/' + name for name in NODES])] if WHEEL else []),
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='capsule_ros maintainers',
@@ -24,12 +31,7 @@ setup(
     entry_points={
         'console_scripts': [
             'capsule-ros = capsule_ros.cli:main',
-            'simulator = capsule_ros.nodes.simulator:main',
-            'coil_driver = capsule_ros.nodes.coil_driver:main',
-            'recorder = capsule_ros.nodes.recorder:main',
-            'replay = capsule_ros.nodes.replay:main',
-            'fold_climber = capsule_ros.nodes.fold_climber:main',
-        ],
+        ] + [f'{name} = capsule_ros.nodes.{name}:main' for name in NODES],
         # the controller-testing fixtures (capsule_sim) for any pytest suite
         'pytest11': [
             'capsule_ros = capsule_ros.testing',

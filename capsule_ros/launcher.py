@@ -18,16 +18,14 @@ import argparse
 import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
-import yaml
-
 from .cli.options import finite, nonneg
+from .launch_args import LaunchArgumentError, write_overrides
 from .processes import NodeProcess, child_env, node_command, pick_domain_id
-from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from .sim.contract import SIMULATOR_NODE
 
 __all__ = ['add_arguments', 'run', 'main', 'summarize']
 
@@ -66,36 +64,26 @@ def _default_config() -> Path:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The options as node-specific overrides: the launch file's mapping, plus ``--set``."""
     from .config import parse_overrides
+    from .launch_args import node_overrides
     from .model.params import FOLD_KEYS, PARAMETER_SPECS, ParameterError
+    values = {'amplitude': args.amplitude, 'frequency': args.frequency, 'duty_cycle': args.duty_cycle,
+              'real_time_factor': args.rtf, 'publish_rate': args.publish_rate,
+              'end_time': args.duration or None, 'coil_sync': False if args.no_sync else None,
+              'record': bool(args.record),
+              'output': str(Path(args.record).resolve()) if args.record else None,
+              'topics': ','.join(args.topics) if args.record and args.topics else None}
+    out = node_overrides({k: '' if v is None else str(v).lower() if isinstance(v, bool) else repr(v)
+                          if isinstance(v, float) else str(v) for k, v in values.items()})
     known = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS) | SIMULATOR_SETTINGS
-    sim: dict[str, Any] = {}
+    sim = out.setdefault(SIMULATOR_NODE, {})
     for name, value in parse_overrides(args.set).items():
         if name not in known:
             raise ParameterError(f'--set {name}: not a simulator parameter (known: {", ".join(sorted(known))})')
         sim[name] = [float(v) for v in value] if isinstance(value, list) else (
             float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
-    if args.rtf is not None:
-        sim['real_time_factor'] = float(args.rtf)
-    if args.publish_rate is not None:
-        sim['publish_rate'] = float(args.publish_rate)
-    if args.duration:
-        sim['end_time'] = float(args.duration)
-    if args.no_sync:
-        sim['coil_sync'] = False
-    if args.record:
-        sim['wait_for_recorder'] = True
-    drv: dict[str, Any] = {}
-    for key in ('amplitude', 'frequency', 'duty_cycle'):
-        v = getattr(args, key)
-        if v is not None:
-            drv[key] = float(v)
-    rec: dict[str, Any] = {}
-    if args.record:
-        rec['output'] = str(Path(args.record).resolve())
-        if args.topics:
-            rec['topics'] = list(args.topics)
-    return {SIMULATOR_NODE: sim, COIL_DRIVER_NODE: drv, RECORDER_NODE: rec}
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         if not config.is_file():
             raise ParameterError(f'parameters file {config} does not exist')
         overrides = _overrides(args)
-    except (ParameterError, FileNotFoundError) as exc:
+    except (ParameterError, LaunchArgumentError, FileNotFoundError) as exc:
         print(f'capsule-ros run: {exc}', file=sys.stderr)
         return 2
     domain = args.domain_id if args.domain_id is not None else (
@@ -119,10 +107,7 @@ def run(args: argparse.Namespace) -> int:
         Path(args.record).resolve().parent.mkdir(parents=True, exist_ok=True)
     print(f'[launcher] ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), params {config}',
           flush=True)
-    with tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='capsule_run_', delete=False) as fh:
-        yaml.safe_dump({node: {'ros__parameters': values} for node, values in overrides.items() if values}
-                       or {'/**': {'ros__parameters': {}}}, fh)
-        override_file = fh.name
+    override_file = str(write_overrides(overrides))
     names = (['recorder'] if args.record else []) + ['simulator', 'coil_driver']
     children: list[NodeProcess] = []
     t_start = time.monotonic()

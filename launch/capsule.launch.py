@@ -1,55 +1,56 @@
-"""ros2 launch capsule_ros capsule.launch.py [params_file:=...] [amplitude:=0.025] [record:=true output:=run.mcap]
+"""ros2 launch capsule_ros capsule.launch.py [NAME:=VALUE ...]
+
+Simulator, coil driver and (with ``record:=true``) recorder, on the params file
+(default: the installed ``config/default.yaml``).  The arguments are those of
+:data:`capsule_ros.launch_args.ARGUMENTS` (``ros2 launch capsule_ros
+capsule.launch.py --show-args`` lists them); each one becomes a *node-specific*
+override written after the params file, so it wins over the file's node sections.
+An argument left empty sets nothing.  With ``end_time`` the simulator exits at
+that sim time and the whole launch shuts down with it.
 
 For a real ROS 2 Jazzy install (launch_ros present).  Where ``ros2 launch`` is
-missing (the PyPI wheels), use ``capsule-ros run`` / ``python -m capsule_ros.launcher``,
-which starts the same three nodes with the same parameters.
-
-Set ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``ROS_DOMAIN_ID`` in the
-environment before launching; the nodes inherit them.
+missing (the PyPI wheels), ``capsule-ros run`` starts the same three nodes with the
+same mapping.  Set ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
+``ROS_DOMAIN_ID`` in the environment before launching; the nodes inherit them.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
+
+from capsule_ros.launch_args import ARGUMENTS, node_overrides, recording, write_overrides
+from capsule_ros.sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+
+
+def _nodes(context):
+    values = {a.name: LaunchConfiguration(a.name).perform(context) for a in ARGUMENTS}
+    params_file = values.pop('params_file') or os.path.join(
+        get_package_share_directory('capsule_ros'), 'config', 'default.yaml')
+    overrides = write_overrides(node_overrides(values))   # node-specific: wins over params_file
+    files = [params_file, str(overrides)]
+    simulator = Node(package='capsule_ros', executable='simulator', name=SIMULATOR_NODE,
+                     output='screen', parameters=files)
+    actions = []
+    if recording(values):
+        actions.append(Node(package='capsule_ros', executable='recorder', name=RECORDER_NODE,
+                            output='screen', parameters=files))
+    actions += [
+        simulator,
+        Node(package='capsule_ros', executable='coil_driver', name=COIL_DRIVER_NODE,
+             output='screen', parameters=files),
+        # the simulator ends at end_time (or on an error): the launch ends with it
+        RegisterEventHandler(OnProcessExit(target_action=simulator, on_exit=[
+            EmitEvent(event=Shutdown(reason='the simulator exited'))])),
+    ]
+    return actions
 
 
 def generate_launch_description() -> LaunchDescription:
-    share = get_package_share_directory('capsule_ros')
-    default_params = os.path.join(share, 'config', 'default.yaml')
-    params_file = LaunchConfiguration('params_file')
-    record = LaunchConfiguration('record')
-    args = [
-        DeclareLaunchArgument('params_file', default_value=default_params,
-                              description='ROS 2 parameters file of all nodes'),
-        DeclareLaunchArgument('amplitude', default_value='0.0', description='coil driver P_d [N]'),
-        DeclareLaunchArgument('frequency', default_value='20.0', description='coil driver 1/T [Hz]'),
-        DeclareLaunchArgument('duty_cycle', default_value='0.5', description='coil driver D'),
-        DeclareLaunchArgument('real_time_factor', default_value='1.0',
-                              description='simulator real_time_factor (0 = as fast as possible)'),
-        DeclareLaunchArgument('end_time', default_value='0.0',
-                              description='simulator stops and exits at this sim time (0 = never)'),
-        DeclareLaunchArgument('record', default_value='false', description='start capsule_recorder too'),
-        DeclareLaunchArgument('output', default_value='', description='recorder output .mcap (empty: default name)'),
-    ]
-    def typed(name: str, kind: type) -> ParameterValue:
-        return ParameterValue(LaunchConfiguration(name), value_type=kind)
-
-    simulator = Node(
-        package='capsule_ros', executable='simulator', name='capsule_simulator', output='screen',
-        parameters=[params_file, {'real_time_factor': typed('real_time_factor', float),
-                                  'end_time': typed('end_time', float),
-                                  'wait_for_recorder': typed('record', bool)}])
-    driver = Node(
-        package='capsule_ros', executable='coil_driver', name='coil_driver', output='screen',
-        parameters=[params_file, {'amplitude': typed('amplitude', float), 'frequency': typed('frequency', float),
-                                  'duty_cycle': typed('duty_cycle', float)}])
-    recorder = Node(
-        package='capsule_ros', executable='recorder', name='capsule_recorder', output='screen',
-        parameters=[params_file, {'output': typed('output', str)}],
-        condition=IfCondition(record))
-    return LaunchDescription(args + [recorder, simulator, driver])
+    return LaunchDescription(
+        [DeclareLaunchArgument(a.name, default_value=a.default, description=a.description)
+         for a in ARGUMENTS] + [OpaqueFunction(function=_nodes)])

@@ -79,3 +79,43 @@ def test_rule_on_synthetic_inputs():
 def test_bad_settings_are_refused(bad):
     with pytest.raises(ValueError):
         ClimberSettings(**bad)
+
+
+def test_speed_limit_releases_the_climb_and_a_new_stall_resumes_below_it():
+    """Climbing and fast -> cruise ('release'); stalled again at the fold -> one step below."""
+    s = ClimberSettings()
+    ctl = FoldClimber(s)
+    t, x = 0.0, 0.010
+    while ctl.command.mode != 'climb':            # stalled against a resisting fold
+        t += 0.01
+        ctl.update(t, x, -5e-3)
+    while ctl.command.amplitude < s.cruise_amplitude + 4 * s.amplitude_step - 1e-12:
+        t += 0.01
+        ctl.update(t, x, -5e-3)
+    level = ctl.command.amplitude
+    for _ in range(20):                           # unstuck: 50 mm/s, still against the fold
+        t += 0.01
+        x += 0.05 * 0.01
+        cmd = ctl.update(t, x, -5e-3)
+        if cmd.mode != 'climb':
+            break
+    assert cmd.mode == 'release' and cmd.amplitude == s.cruise_amplitude
+    assert ctl.releases == 1
+    while ctl.command.mode == 'release':          # stuck again on the fold
+        t += 0.01
+        ctl.update(t, x, -5e-3)
+    assert ctl.command.mode == 'climb'
+    assert ctl.command.amplitude == pytest.approx(level - s.amplitude_step)
+
+
+def test_slow_climb_is_not_released():
+    s = ClimberSettings()
+    ctl = FoldClimber(s)
+    t, x = 0.0, 0.010
+    while ctl.command.mode != 'climb':
+        t += 0.01
+        ctl.update(t, x, -5e-3)
+    for _ in range(30):                           # 5 mm/s < max_speed: keeps climbing
+        t += 0.01
+        x += 0.005 * 0.01
+        assert ctl.update(t, x, -5e-3).mode == 'climb'

@@ -33,6 +33,9 @@ _DOCS = {
     'stall_window': ('window of simulation time for stall detection [s]', 0.0, 100.0),
     'stall_distance': ('less progress than this over a window is a stall [m]', 0.0, 1.0),
     'contact_force': ('|F_x| above this is contact with a fold [N]', 0.0, 1.0),
+    'max_speed': ('faster than this while climbing: back to cruise, resume there on a stall [m/s]',
+                  0.0, 10.0),
+    'speed_window': ('window of the speed estimate [s], at most stall_window', 0.0, 100.0),
 }
 
 

@@ -9,6 +9,12 @@ The rule, in simulation time:
   ``stall_window`` seconds, raise the amplitude by ``amplitude_step``, up to
   ``max_amplitude``; at the maximum, raise the duty cycle by ``duty_step`` up to
   ``max_duty``.  After a raise the next one waits a whole ``stall_window``.
+* **speed limit**: while climbing, as soon as the capsule moves faster than
+  ``max_speed`` (over the last ``speed_window``) it is unstuck: back to cruise,
+  remembering the drive one step below the one that moved it; a new stall at the
+  same fold resumes from there instead of from cruise.  A capsule in a bowel
+  should not dash over a fold, and with Coulomb friction a drive kept high
+  would accelerate it without bound.
 * **over the crest**: as soon as the fold pushes the capsule forward
   (``F_x > contact_force``, it is past the crest) or no resisting contact was
   seen for a whole ``stall_window`` (it bounced off, or left the fold), return
@@ -36,10 +42,13 @@ class ClimberSettings:
     stall_window: float = 0.5        #: [s of simulation time]
     stall_distance: float = 0.2e-3   #: progress below this over a window is a stall [m]
     contact_force: float = 1e-3      #: |F_x| above this is contact with a fold [N]
+    max_speed: float = 0.02          #: faster than this while climbing: back to cruise [m/s]
+    speed_window: float = 0.1        #: window of the speed estimate [s of simulation time]
 
     def __post_init__(self) -> None:
         for name in ('frequency', 'cruise_amplitude', 'max_amplitude', 'amplitude_step',
-                     'duty_step', 'stall_window', 'stall_distance', 'contact_force'):
+                     'duty_step', 'stall_window', 'stall_distance', 'contact_force', 'max_speed',
+                     'speed_window'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f'{name} must be a positive finite number, got {v!r}')
@@ -51,6 +60,8 @@ class ClimberSettings:
             raise ValueError('cruise_amplitude must not exceed max_amplitude')
         if self.cruise_duty > self.max_duty:
             raise ValueError('cruise_duty must not exceed max_duty')
+        if self.speed_window > self.stall_window:
+            raise ValueError('speed_window must not exceed stall_window')
 
 
 @dataclass(frozen=True)
@@ -58,7 +69,7 @@ class Command:
     amplitude: float
     duty_cycle: float
     frequency: float
-    mode: str   #: 'cruise' or 'climb'
+    mode: str   #: 'cruise', 'climb' or 'release' (cruise after the speed limit, resuming on a stall)
 
 
 class FoldClimber:
@@ -74,8 +85,10 @@ class FoldClimber:
         self._history: deque[tuple[float, float]] = deque()
         self._last_raise = -math.inf
         self._last_contact = -math.inf
+        self._resume: tuple[float, float] | None = None   # drive to resume a climb from
         self.raises = 0
         self.crossings = 0
+        self.releases = 0
 
     def update(self, t: float, x_c: float, f_x: float) -> Command:
         s = self.s
@@ -94,10 +107,18 @@ class FoldClimber:
         cmd = self.command
         past_crest = f_x > s.contact_force
         contact_gone = t - self._last_contact > s.stall_window
-        if cmd.mode == 'climb' and (past_crest or contact_gone):
+        if cmd.mode != 'cruise' and (past_crest or contact_gone):
             # the fold pushes it forward (past the crest) or it has left the fold: cruise
             self.crossings += 1
+            self._resume = None
             self.command = Command(s.cruise_amplitude, s.cruise_duty, s.frequency, 'cruise')
+            self._last_raise = t
+            return self.command
+        if cmd.mode == 'climb' and self._speed(t, x_c) > s.max_speed:
+            # unstuck and fast: cruise, and resume one step lower on the next stall at this fold
+            self.releases += 1
+            self._resume = (max(s.cruise_amplitude, cmd.amplitude - s.amplitude_step), cmd.duty_cycle)
+            self.command = Command(s.cruise_amplitude, s.cruise_duty, s.frequency, 'release')
             self._last_raise = t
             return self.command
         full_window = h[0][0] <= t - s.stall_window + 1e-12
@@ -105,7 +126,9 @@ class FoldClimber:
         in_contact = t - self._last_contact <= s.stall_window
         if in_contact and stalled and t - self._last_raise >= s.stall_window - 1e-12:
             amp, duty = cmd.amplitude, cmd.duty_cycle
-            if amp + 1e-15 < s.max_amplitude:
+            if cmd.mode == 'release' and self._resume is not None:
+                amp, duty = self._resume
+            elif amp + 1e-15 < s.max_amplitude:
                 amp = min(s.max_amplitude, amp + s.amplitude_step)
             elif duty + 1e-15 < s.max_duty:
                 duty = min(s.max_duty, duty + s.duty_step)
@@ -113,3 +136,10 @@ class FoldClimber:
             self._last_raise = t
             self.raises += 1
         return self.command
+
+    def _speed(self, t: float, x_c: float) -> float:
+        """Mean speed over the last ``speed_window`` (0 until the window is filled)."""
+        for t_old, x_old in self._history:
+            if t_old >= t - self.s.speed_window - 1e-12:
+                return (x_c - x_old) / (t - t_old) if t > t_old and t - t_old >= 0.5 * self.s.speed_window else 0.0
+        return 0.0

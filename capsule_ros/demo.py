@@ -1,0 +1,199 @@
+"""The main job: the whole system in closed loop on the Fig. 6 two-fold set-up, then its analysis.
+
+Simulator + coil driver + the example controller ``fold_climber`` + recorder, as
+processes on a domain of their own (loopback discovery only), as fast as the
+machine allows, on ``config/two_folds.yaml`` (Fig. 6: a 1.67 mm and a 2.34 mm
+fold).  The controller only uses the public topics: it cruises at a drive whose
+mean ``D P_d`` is below the friction bound ``mu G`` (so on flat tissue the
+capsule creeps at a believable speed instead of accelerating without bound),
+raises the amplitude, then the duty cycle, while a fold stalls it, and backs
+off past the crest.  Once the capsule's tail is clear of the last fold (or at
+the time limit) the simulator is told to end a moment later, so the recording
+holds the crossing and what follows; then the run is analysed from the
+recording alone: crossing times, speed, the amplitudes the controller used, a
+plot and an animation.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = ['add_arguments', 'run', 'main']
+
+#: sim seconds of the run after the last fold is cleared (the capsule back at cruise)
+AFTER_CROSSING = 1.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from .cli.options import positive
+    p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: the installed '
+                   'config/two_folds.yaml, the Fig. 6 set-up)')
+    p.add_argument('--out', metavar='DIR', default='out', help='where the recording, the plot and the '
+                   'animation go (default: out/)')
+    p.add_argument('--time-limit', type=positive, default=60.0, metavar='S',
+                   help='simulation time after which the run ends even if a fold is not crossed (default 60)')
+    p.add_argument('--timeout', type=positive, default=600.0, metavar='S',
+                   help='wall-clock limit of the run [s] (default 600)')
+    p.add_argument('--no-animation', action='store_true', help='skip the animation (the plot is still made)')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+
+
+class _Watcher:
+    """An rclpy node of this process: follows capsule/state and ends the simulation on time."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        from .sim.contract import STATE, STATE_NAMES
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(f'capsule_demo_{os.getpid()}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._ix = STATE_NAMES.index('x_c')
+        self.t = -1.0
+        self.x_c = math.nan
+        self.node.create_subscription(JointState, STATE, self._on_state, 10)
+
+    def _on_state(self, msg: Any) -> None:
+        self.t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.x_c = msg.position[self._ix]
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def end_simulation_at(self, t_end: float) -> bool:
+        """Set the simulator's ``end_time``: it stops there and exits once recorded."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        from .sim.contract import SIMULATOR_NODE
+        client = self.node.create_client(SetParameters, f'/{SIMULATOR_NODE}/set_parameters')
+        try:
+            if not client.wait_for_service(timeout_sec=10.0):
+                return False
+            req = SetParameters.Request()
+            req.parameters = [Parameter('end_time', value=float(t_end)).to_parameter_msg()]
+            future = client.call_async(req)
+            deadline = time.monotonic() + 10.0
+            while not future.done() and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.05)
+            return bool(future.done() and future.result().results[0].successful)
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        if self.context.ok():
+            self.rclpy.shutdown(context=self.context)
+
+
+def _clear_of(params: Any) -> list[float]:
+    """x_c past which the capsule is clear of each fold (the one rule, capsule_ros.model.folds)."""
+    from .model.folds import crossed_position
+    return [crossed_position(params, f) for f in params.folds]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the four nodes, stop once both folds are behind the capsule, analyse; exit code."""
+    from .config import default_config_path, load_capsule_params
+    from .launch_args import write_overrides
+    from .processes import NodeProcess, child_env, node_command, pick_domain_id
+    from .sim.contract import COIL_DRIVER_NODE, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE
+
+    config = Path(args.config).resolve() if args.config else default_config_path().with_name('two_folds.yaml')
+    if not config.is_file():
+        print(f'capsule-ros demo: parameters file {config} does not exist', file=sys.stderr)
+        return 2
+    params = load_capsule_params(config)
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    bag = out / f'demo_{stamp}.mcap'
+    logs = out / f'logs_demo_{stamp}'
+    domain = args.domain_id if args.domain_id is not None else (
+        int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
+    env = child_env(domain)
+    overrides = write_overrides({
+        SIMULATOR_NODE: {'real_time_factor': 0.0, 'wait_for_recorder': True,
+                         'end_time': float(args.time_limit)},
+        # a short look-ahead: the controller's commands take effect within a period or two
+        COIL_DRIVER_NODE: {'amplitude': 0.0, 'lookahead': 0.05},
+        RECORDER_NODE: {'output': str(bag)}})
+    files = ['--ros-args', '--params-file', str(config), '--params-file', str(overrides)]
+    clear = _clear_of(params)
+    print(f'[demo] {config.name}: {len(params.folds)} folds at x_b = '
+          + ', '.join(f'{f.x_b * 1e3:.2f} mm (h = {f.h * 1e3:.2f} mm)' for f in params.folds)
+          + f'; controller fold_climber; ROS_DOMAIN_ID={domain}; recording to {bag}', flush=True)
+    procs: list[NodeProcess] = []
+    watcher = None
+    t0 = time.monotonic()
+    code = 0
+    try:
+        for name in ('recorder', 'simulator', 'coil_driver', 'fold_climber'):
+            procs.append(NodeProcess(name, node_command(name, files if name != 'fold_climber' else ()),
+                                     logs, env, log_name=f'{name}.log'))
+        sim = procs[1]
+        watcher = _Watcher(domain)
+        ending = False
+        last_report = 0.0
+        while sim.alive():
+            watcher.spin(0.05)
+            if time.monotonic() - t0 > args.timeout:
+                print(f'[demo] wall-clock timeout after {args.timeout:g} s: stopping', file=sys.stderr)
+                code = 3
+                break
+            dead = [p for p in procs if not p.alive() and p is not sim]
+            if dead:
+                print(f'[demo] {dead[0].name} exited with code {dead[0].returncode}; its log: '
+                      f'{dead[0].out_path}', file=sys.stderr)
+                code = 1
+                break
+            if not ending and clear and watcher.x_c > clear[-1]:
+                ending = watcher.end_simulation_at(watcher.t + AFTER_CROSSING)
+            if time.monotonic() - last_report > 5.0 and watcher.t >= 0:
+                last_report = time.monotonic()
+                print(f'[demo] t = {watcher.t:6.2f} s  x_c = {watcher.x_c * 1e3:7.2f} mm', flush=True)
+        if code == 0 and sim.returncode not in (0, None):
+            print(f'[demo] simulator exited with code {sim.returncode}; its log: {sim.out_path}', file=sys.stderr)
+            code = 1
+    finally:
+        if watcher is not None:
+            watcher.close()
+        for p in sorted(procs, key=lambda p: p.name == 'recorder'):   # recorder last: it records the end
+            p.stop()
+        overrides.unlink(missing_ok=True)
+    wall = time.monotonic() - t0
+    if code:
+        return code
+    print(f'[demo] run done in {wall:.1f} s wall', flush=True)
+    return report(bag, config, out, animate=not args.no_animation)
+
+
+def report(bag: Path, config: Path, out: Path, animate: bool = True) -> int:
+    """What the run shows, read back from the recording: the controller's story and the pictures."""
+    from .analysis.demo_report import demo_summary
+    text, paths = demo_summary(bag, config, out, animate=animate)
+    print(text)
+    for p in paths:
+        print(f'[demo] wrote {p}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog='capsule-ros demo', description=__doc__.split('\n')[0])
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
