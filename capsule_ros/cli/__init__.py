@@ -9,6 +9,7 @@ import argparse
 import sys
 from typing import Sequence
 
+from ..model.dynamics import DynamicsError
 from ..model.params import ParameterError
 from . import analyze, demo, model, run, sec33
 
@@ -34,6 +35,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, ValueError, FileNotFoundError) as exc:
+    except (ParameterError, ValueError, FileNotFoundError, DynamicsError) as exc:
         print(f'capsule-ros {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f'capsule-ros {args.command}: error: not enough memory for this workload', file=sys.stderr)
         return 2

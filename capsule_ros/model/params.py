@@ -36,8 +36,10 @@ class Fold:
                 raise ParameterError(f'{name} must be a finite number, got {value!r}')
         if self.h < 0.0:
             raise ParameterError(f'folds.height must be >= 0, got {self.h!r}')
-        if self.w <= 0.0:
-            raise ParameterError(f'folds.half_width must be > 0, got {self.w!r}')
+        if not 0.0 < self.w <= MAX_HALF_WIDTH:
+            raise ParameterError(f'folds.half_width must be in (0, {MAX_HALF_WIDTH}] m, got {self.w!r}')
+        if abs(self.x_b) > 10.0:
+            raise ParameterError(f'folds.position must be within 10 m of the origin, got {self.x_b!r}')
 
 
 @dataclass(frozen=True)
@@ -70,23 +72,30 @@ _INF = math.inf
 
 #: Table 1 of the paper, converted to SI.  (name, attribute, default, lo, hi, lo_open, unit, doc)
 PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(ParamSpec(*row) for row in (
-    ('capsule.radius', 'R', 5.50e-3, 0.0, 1.0, True, 'm', 'capsule radius R'),
+    # The ranges are what the model can compute with, not only what is physical: below a
+    # 0.1 mm capsule, a 1 mg mass, a 10 um tissue or 1 kPa the equilibrium of eq. (27) and the
+    # time scales of eqs. (29)-(31) leave floating point (the step size underflows, the map fails).
+    ('capsule.radius', 'R', 5.50e-3, 1e-4, 0.1, False, 'm', 'capsule radius R'),
     ('capsule.length', 'L', 15e-3, 0.0, 1.0, True, 'm', 'length L of the cylindrical body'),
-    ('capsule.inner_mass', 'm_m', 1.8e-3, 0.0, 10.0, True, 'kg', 'inner (driven) mass m_m'),
-    ('capsule.shell_mass', 'm_c', 1.67e-3, 0.0, 10.0, True, 'kg', 'capsule shell mass m_c'),
+    ('capsule.inner_mass', 'm_m', 1.8e-3, 1e-6, 10.0, False, 'kg', 'inner (driven) mass m_m'),
+    ('capsule.shell_mass', 'm_c', 1.67e-3, 1e-6, 10.0, False, 'kg', 'capsule shell mass m_c'),
     ('spring.stiffness', 'k', 62.0, 0.0, 1e9, False, 'N/m', 'primary spring stiffness k'),
     ('spring.damping', 'c', 0.0156, 0.0, 1e6, False, 'N s/m', 'primary damping c'),
     ('spring.front_stiffness', 'k1', 27900.0, 0.0, 1e9, False, 'N/m', 'front impact spring k1'),
     ('spring.rear_stiffness', 'k2', 53500.0, 0.0, 1e9, False, 'N/m', 'rear impact spring k2'),
     ('spring.front_gap', 'g1', 1.6e-3, 0.0, 1.0, False, 'm', 'front gap g1'),
     ('spring.rear_gap', 'g2', 0.0, 0.0, 1.0, False, 'm', 'rear gap g2'),
-    ('tissue.young_modulus', 'E', 100e3, 0.0, 1e12, True, 'Pa', "tissue Young's modulus E"),
-    ('tissue.thickness', 'H', 0.69e-3, 0.0, 1.0, True, 'm', 'tissue thickness H'),
+    ('tissue.young_modulus', 'E', 100e3, 1e3, 1e12, False, 'Pa', "tissue Young's modulus E"),
+    ('tissue.thickness', 'H', 0.69e-3, 1e-5, 1.0, False, 'm', 'tissue thickness H'),
     ('tissue.friction', 'mu', 0.2105, 0.0, 10.0, False, '-', 'Coulomb friction coefficient mu'),
-    ('gravity', 'gravity', 9.81, 0.0, 1e3, True, 'm/s^2', 'gravitational acceleration g'),
+    ('gravity', 'gravity', 9.81, 1e-2, 1e3, False, 'm/s^2', 'gravitational acceleration g'),
     ('weight', 'weight', 0.0, 0.0, 1e6, False, 'N',
      'normal load G; 0 means G = (m_m + m_c) g (Fig. 6 sets G = 33.96 mN)'),
 ))
+#: the smallest normal load G the equilibrium of eq. (27) is solved for [N]
+MIN_LOAD = 1e-6
+#: widest fold accepted [m] (intestinal folds are mm wide; the map spans the fold at 10 um steps)
+MAX_HALF_WIDTH = 0.05
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
 
 #: Table 1 fold (x_b = 12.66 mm, h = 1.67 mm, w = 1.665 mm).
@@ -130,6 +139,15 @@ class CapsuleParams:
                     f'folds at {a.x_b!r} m and {b.x_b!r} m overlap: a fold must end '
                     'before the next one begins')
         object.__setattr__(self, 'folds', tuple(ordered))
+        for f in ordered:
+            # the contact model integrates the capsule's lower surface (eqs. 3-13): a fold higher
+            # than the radius would touch the capsule above its axis, outside the model
+            if f.h > self.R:
+                raise ParameterError(f'folds.height = {f.h!r} m is higher than the capsule radius '
+                                     f'R = {self.R!r} m: outside the contact model (eqs. 3-13)')
+        if self.G < MIN_LOAD:
+            raise ParameterError(f'the normal load G = {self.G!r} N (weight, or (m_m + m_c) g) is below '
+                                 f'{MIN_LOAD} N: no equilibrium of eq. (27) to solve for')
 
     @property
     def G(self) -> float:
