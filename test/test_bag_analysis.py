@@ -395,11 +395,11 @@ REAL_AMPLITUDE = 0.012
 @pytest.fixture(scope='module')
 def real_bag(tmp_path_factory) -> Path:
     """simulator + coil driver + recorder (conftest helpers), as fast as possible, below crossing."""
-    from conftest import Probe, ros_env, start_node, wait_until
+    from conftest import DOMAIN_ID, Probe, ros_env, start_node, wait_until
 
     tmp = tmp_path_factory.mktemp('real')
     bag = tmp / 'real.mcap'
-    domain = 10 + os.getpid() % 30
+    domain = DOMAIN_ID   # CAPSULE_TEST_DOMAIN_ID when set: never another session's domain
     env = ros_env(domain)
     probe = Probe('analysis_probe', domain_id=domain)
     procs = []
@@ -587,9 +587,9 @@ def test_replayed_real_recording_records_and_analyses_the_same(real_bag, tmp_pat
     from rosgraph_msgs.msg import Clock
 
     from capsule_ros.bag import read_raw_messages
-    from conftest import NodeProcess, Probe, ros_env, wait_until
+    from conftest import DOMAIN_ID, NodeProcess, Probe, ros_env, wait_until
 
-    domain = 10 + os.getpid() % 30
+    domain = DOMAIN_ID   # CAPSULE_TEST_DOMAIN_ID when set: never another session's domain
     topics = ['/capsule/state', '/capsule/pose', '/capsule/pitch', '/capsule/resisting_force',
               '/capsule/impacts', '/coil/force', '/clock']
     orig: dict[str, list[bytes]] = {}
@@ -641,9 +641,9 @@ def _summarize_with(rec: ba.Recording, config: Path) -> ba.Summary:
 
 def test_recording_cut_by_a_killed_recorder(tmp_path):
     """SIGKILL the recorder of a real run: analyze reads what reached the disk and says so."""
-    from conftest import Probe, ros_env, start_node, wait_until
+    from conftest import DOMAIN_ID, Probe, ros_env, start_node, wait_until
 
-    domain = 10 + os.getpid() % 30
+    domain = DOMAIN_ID   # CAPSULE_TEST_DOMAIN_ID when set: never another session's domain
     env = ros_env(domain)
     bag = tmp_path / 'killed.mcap'
     probe = Probe('kill_probe', domain_id=domain)
