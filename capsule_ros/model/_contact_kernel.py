@@ -188,60 +188,58 @@ def _wrench(x_c, delta, gamma, R, L, E, H, fold_x, fold_h, fold_w, gl_x, gl_w, p
         if b <= a:
             continue
         h = b - a
-        for p in range(1):
-            # split the panel where the contact begins or ends (the integrand has a
-            # (x - x0)^1.5 edge there), so that Gauss-Legendre sees smooth pieces
-            p0 = a + p * h
-            ncut = 0
-            cuts[ncut] = p0
-            ncut += 1
-            xa = p0
-            ga = _gap(xa, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
-            for q in range(1, 5):
-                xb = p0 + 0.25 * q * h
-                gb = _gap(xb, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
-                if (ga > 0.0) != (gb > 0.0):
-                    # Illinois (modified regula falsi): superlinear, bracketed
-                    l = xa
-                    r = xb
-                    gl = ga
-                    gr = gb
-                    m = 0.5 * (l + r)
-                    side = 0
-                    for _ in range(40):
-                        m = r - gr * (r - l) / (gr - gl)
-                        gm = _gap(m, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
-                        if (gm > 0.0) == (gr > 0.0):
-                            r = m
-                            gr = gm
-                            if side == -1:
-                                gl *= 0.5
-                            side = -1
-                        else:
-                            l = m
-                            gl = gm
-                            if side == 1:
-                                gr *= 0.5
-                            side = 1
-                        if r - l <= 1e-12 or gm == 0.0:
-                            break
-                    cuts[ncut] = m
-                    ncut += 1
-                xa = xb
-                ga = gb
-            cuts[ncut] = p0 + h
-            ncut += 1
-            for k in range(ncut - 1):
-                x0 = cuts[k]
-                hk = cuts[k + 1] - x0
-                if hk <= 0.0:
-                    continue
-                for g in range(ng):
-                    x = x0 + 0.5 * hk * (gl_x[g] + 1.0)
-                    f = _fold_height(x, fold_x, fold_h, fold_w)
-                    # weight: 0.5 hk w_g of the sub-panel, times 2 for the z < 0 half
-                    kap = hk * gl_w[g] * E / (H + f)
-                    _column(x, f, kap, Tx, Ty, Hx, Hy, Cx, Cy, c, t, R, L, acc)
+        # split the panel where the contact begins or ends (the integrand has a
+        # (x - x0)^1.5 edge there), so that Gauss-Legendre sees smooth pieces
+        ncut = 0
+        cuts[ncut] = a
+        ncut += 1
+        xa = a
+        ga = _gap(xa, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
+        for q in range(1, 5):
+            xb = a + 0.25 * q * h
+            gb = _gap(xb, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
+            if (ga > 0.0) != (gb > 0.0):
+                # Illinois (modified regula falsi): superlinear, bracketed
+                l = xa
+                r = xb
+                gl = ga
+                gr = gb
+                m = 0.5 * (l + r)
+                side = 0
+                for _ in range(40):
+                    m = r - gr * (r - l) / (gr - gl)
+                    gm = _gap(m, fold_x, fold_h, fold_w, Tx, Ty, Hx, Hy, c, t, R, L)
+                    if (gm > 0.0) == (gr > 0.0):
+                        r = m
+                        gr = gm
+                        if side == -1:
+                            gl *= 0.5
+                        side = -1
+                    else:
+                        l = m
+                        gl = gm
+                        if side == 1:
+                            gr *= 0.5
+                        side = 1
+                    if r - l <= 1e-12 or gm == 0.0:
+                        break
+                cuts[ncut] = m
+                ncut += 1
+            xa = xb
+            ga = gb
+        cuts[ncut] = a + h
+        ncut += 1
+        for k in range(ncut - 1):
+            x0 = cuts[k]
+            hk = cuts[k + 1] - x0
+            if hk <= 0.0:
+                continue
+            for g in range(ng):
+                x = x0 + 0.5 * hk * (gl_x[g] + 1.0)
+                f = _fold_height(x, fold_x, fold_h, fold_w)
+                # weight: 0.5 hk w_g of the sub-panel, times 2 for the z < 0 half
+                kap = hk * gl_w[g] * E / (H + f)
+                _column(x, f, kap, Tx, Ty, Hx, Hy, Cx, Cy, c, t, R, L, acc)
     out[0] = acc[1]
     out[1] = acc[0]
     out[2] = acc[2]

@@ -1,6 +1,6 @@
 """Contact wrench of soft tissue on a rigid capsule (paper Sec. 2.1-2.4, eqs. 1-26).
 
-Geometry (eqs. 3, 13, NOTES.md): the tail-sphere centre is at
+Geometry (eqs. 3, 13): the tail-sphere centre is at
 ``T = (x_c - L cos g, R - delta_max)``, the head-sphere centre at
 ``Hc = (x_c, R + L sin g - delta_max)``; the axis points from tail to head along
 ``(cos g, sin g)``, ``g > 0`` is head up.  The tissue surface is ``y = f(x)``
@@ -25,8 +25,10 @@ cylinder's lower point is in [0, L], else on the tail or head sphere; on each
 piece the z-integral is closed-form (integrals of 1, S, S^2 and 1/S with
 ``S = sqrt(r^2 - z^2)``), and the x-integral is composite Gauss-Legendre split
 at the fold edges and the piece transitions.  On the body the force is normal
-to the axis: ``F_x^body = -tan(g) F_y^body`` -- the sign the geometry gives,
-not the ``+sin`` of the printed eq. (24) (NOTES.md).
+to the axis: ``F_x^body = -tan(g) F_y^body`` -- the sign the geometry gives (the
+inward normal of the bottom of a cylinder with axis ``(cos g, sin g)`` is
+``(-sin g, cos g)``), not the ``+sin`` of the printed eq. (24); see the paper's
+notes (shared/paper/NOTES.md, outside this repository).
 
 M is the torque about +z (x forward, y up): positive turns the head up.
 """
@@ -40,7 +42,6 @@ from .params import CapsuleParams
 __all__ = ['ContactModel', 'fold_profile']
 
 _GL_ORDER = 6
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(_GL_ORDER)
 #: widest x panel of the composite Gauss-Legendre rule [m]
 PANEL = 0.5e-3
 
