@@ -15,21 +15,17 @@ from typing import Any, Iterable, Mapping
 import yaml
 
 from .model.params import PARAMETER_SPECS, CapsuleParams, ParameterError, unknown_names
+from .paths import share_file
+from .sim.contract import SIMULATOR_NODE
 
 __all__ = ['default_config_path', 'load_parameters_file', 'load_capsule_params', 'parse_overrides']
-
-SIMULATOR_NODE = 'capsule_simulator'
 
 
 def default_config_path() -> Path:
     """``config/default.yaml``: from the installed share directory, else the source tree."""
-    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    import sys
-    prefixes.append(sys.prefix)
-    for prefix in prefixes:
-        candidate = Path(prefix) / 'share' / 'capsule_ros' / 'config' / 'default.yaml'
-        if candidate.is_file():
-            return candidate
+    installed = share_file('capsule_ros', 'config', 'default.yaml')
+    if installed is not None:
+        return installed
     candidate = Path(__file__).resolve().parent.parent / 'config' / 'default.yaml'
     if candidate.is_file():
         return candidate

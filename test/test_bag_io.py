@@ -19,8 +19,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from capsule_ros.bag import (BagExistsError, BagWriter, MessageDefinitionError, NotMcapError,
                              SplitBagWriter, TopicInfo, TruncatedBagWarning, message_definition,
-                             qos_profiles_yaml, read_messages, read_raw_messages, recover,
-                             split_paths, summary)
+                             parse_qos_profiles_yaml, qos_profiles_yaml, read_messages,
+                             read_raw_messages, recover, split_paths, summary)
 from capsule_ros.bag.schema import SEPARATOR
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -280,3 +280,74 @@ def test_writes_reach_the_os_chunk_by_chunk(tmp_path):
     w.close()
     assert [m.data for _, _, m in read_messages(path)] == [float(i) for i in range(150)]
     os.remove(path)
+
+
+# --- QoS from the publishers' offers ---------------------------------------------------------
+def _profiles():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return [QoSProfile(history=h, depth=d, reliability=r, durability=u)
+            for h in (HistoryPolicy.KEEP_LAST, HistoryPolicy.KEEP_ALL) for d in (1, 50)
+            for r in (ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT)
+            for u in (DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL)]
+
+
+def _matches(pub, sub) -> bool:
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    return qos_check_compatible(pub, sub)[0] != QoSCompatibility.ERROR
+
+
+def test_qos_for_offers_matches_as_rclpy_checks_it():
+    """A subscription from the offers matches every publisher, and is the strongest that does;
+    a publisher re-offering them matches every subscription one of the offers matched."""
+    import itertools
+    from types import SimpleNamespace
+
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from capsule_ros.bag import qos_for_offers
+    profiles = _profiles()
+    subs = [p for p in profiles if p.history.name == 'KEEP_LAST' and p.depth == 1]
+    cases = 0
+    for k in (1, 2, 3):
+        for offers in itertools.combinations(profiles, k):
+            infos = [SimpleNamespace(qos_profile=p) for p in offers]   # TopicEndpointInfo-like
+            sub = qos_for_offers(infos, 'subscription', depth=25)
+            assert sub.depth == 25 and all(_matches(p, sub) for p in offers)
+            # nothing stronger would match them all
+            assert (sub.reliability == ReliabilityPolicy.RELIABLE) == all(
+                p.reliability == ReliabilityPolicy.RELIABLE for p in offers)
+            assert (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL) == all(
+                p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers)
+            # the replay's side: from the recorded YAML maps
+            maps = parse_qos_profiles_yaml(qos_profiles_yaml(offers))
+            pub = qos_for_offers(maps, 'publisher', depth=7)
+            for s in subs:
+                if any(_matches(p, s) for p in offers):
+                    assert _matches(pub, s), (offers, s)
+            assert pub.depth >= max(p.depth for p in offers)
+            cases += 1
+    assert cases == 16 + 120 + 560
+
+
+def test_qos_for_offers_reads_older_integer_policies_and_defaults():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from capsule_ros.bag import qos_for_offers
+    # rosbag2 before Jazzy wrote the rmw enum values
+    old = [{'history': 2, 'depth': 0, 'reliability': 1, 'durability': 1}]
+    pub = qos_for_offers(old, 'publisher', depth=100)
+    assert (pub.history, pub.reliability, pub.durability) == (
+        HistoryPolicy.KEEP_ALL, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+    assert pub.depth == 1          # transient local: the offered depth, not the volatile minimum
+    volatile = qos_for_offers([{'history': '1', 'depth': 3, 'reliability': '2',
+                                'durability': '2'}], 'publisher', depth=100)
+    assert volatile.depth == 100 and volatile.reliability == ReliabilityPolicy.BEST_EFFORT
+    # no offers: the default QoS
+    for role, depth in (('publisher', 10), ('subscription', 4)):
+        q = qos_for_offers([], role, depth=4)
+        assert (q.reliability, q.durability, q.depth) == (
+            ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, depth)
+    assert qos_for_offers([QoSProfile(depth=5)], 'subscription').reliability == \
+        ReliabilityPolicy.RELIABLE
+    with pytest.raises(ValueError, match='role'):
+        qos_for_offers([], 'reader')

@@ -8,12 +8,12 @@ Reading needs neither rclpy nor the message packages::
 """
 from .reader import (BagMessage, BagSummary, NotMcapError, RawBagMessage, TopicSummary,
                      TruncatedBagWarning, read_messages, read_raw_messages, recover, summary)
-from .qos import parse_qos_profiles_yaml, qos_profiles_yaml, qos_to_dict
+from .qos import parse_qos_profiles_yaml, qos_for_offers, qos_profiles_yaml, qos_to_dict
 from .schema import MessageDefinitionError, message_definition
 from .writer import BagExistsError, BagWriter, SplitBagWriter, TopicInfo, split_paths
 
 __all__ = ['BagMessage', 'BagSummary', 'NotMcapError', 'RawBagMessage', 'TopicSummary',
            'TruncatedBagWarning', 'read_messages', 'read_raw_messages', 'recover', 'summary',
-           'parse_qos_profiles_yaml', 'qos_profiles_yaml', 'qos_to_dict',
+           'parse_qos_profiles_yaml', 'qos_for_offers', 'qos_profiles_yaml', 'qos_to_dict',
            'MessageDefinitionError', 'message_definition',
            'BagExistsError', 'BagWriter', 'SplitBagWriter', 'TopicInfo', 'split_paths']

@@ -6,6 +6,10 @@ short strings (``keep_last``, ``reliable``, ``volatile``, ``automatic``,
 ``unknown`` ...), durations as ``{sec, nsec}`` with infinity as
 ``{sec: 9223372036, nsec: 854775807}``.  Works on rclpy ``QoSProfile`` objects
 (duck typed, no rclpy import) or on plain dicts already in that form.
+
+:func:`qos_for_offers` is the one rule for the QoS of an endpoint that must match
+what publishers offered (the recorder's subscriptions, the replay's publishers);
+it imports ``rclpy.qos`` only when called, so reading a bag needs no ROS.
 """
 from __future__ import annotations
 
@@ -13,10 +17,13 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-__all__ = ['qos_to_dict', 'qos_profiles_yaml', 'parse_qos_profiles_yaml']
+__all__ = ['qos_to_dict', 'qos_profiles_yaml', 'parse_qos_profiles_yaml', 'qos_for_offers']
 
 _INFINITE_NS = 2**63 - 1
-_POLICIES = ('history', 'reliability', 'durability', 'liveliness')
+#: rmw enum values of older rosbag2 metadata (integers) -> the short strings
+_LEGACY = {'history': {'1': 'keep_last', '2': 'keep_all'},
+           'reliability': {'1': 'reliable', '2': 'best_effort'},
+           'durability': {'1': 'transient_local', '2': 'volatile'}}
 
 
 def _policy(value: Any) -> str:
@@ -72,3 +79,65 @@ def parse_qos_profiles_yaml(text: str) -> list[dict[str, Any]]:
     if not isinstance(items, list):
         raise ValueError(f'offered_qos_profiles is not a YAML sequence: {text[:80]!r}')
     return items
+
+
+def _offered(offer: Any, key: str) -> str:
+    """rmw short string of policy ``key`` of one offer (dict, QoSProfile or endpoint info)."""
+    if isinstance(offer, Mapping):
+        value = str(offer.get(key, '')).lower()
+    else:
+        profile = getattr(offer, 'qos_profile', offer)   # rclpy TopicEndpointInfo
+        value = _policy(getattr(profile, key))
+    return _LEGACY.get(key, {}).get(value, value)
+
+
+def _offered_depth(offer: Any) -> int:
+    if isinstance(offer, Mapping):
+        return int(offer.get('depth', 0) or 0)
+    return int(getattr(getattr(offer, 'qos_profile', offer), 'depth', 0) or 0)
+
+
+def qos_for_offers(offers: Iterable[Any], role: str, depth: int = 10):
+    """``rclpy.qos.QoSProfile`` of a ``role`` endpoint that matches the publishers' ``offers``.
+
+    ``offers``: rosbag2 YAML maps (:func:`parse_qos_profiles_yaml`, also the older
+    integer policies), rclpy ``QoSProfile`` objects, or the ``TopicEndpointInfo`` of
+    ``get_publishers_info_by_topic``.  DDS matches a publisher with a subscription
+    when the offer is at least the request (reliable >= best effort, transient
+    local >= volatile), hence the two roles:
+
+    * ``'subscription'`` (the recorder): the most every offer satisfies -- reliable
+      only when every publisher is reliable, transient local only when every one
+      is; keep last ``depth`` (the queue depth);
+    * ``'publisher'`` (the replay, re-offering what was recorded): the most any
+      offer promised, so every subscriber of the original publishers matches --
+      reliable when any was, transient local when any was; keep all when every
+      offer was keep all; depth the largest offered, and at least ``depth`` unless
+      transient local (a volatile reliable publisher then still holds the first
+      messages for a subscriber whose side of discovery completes late).
+
+    No offers: the default QoS (reliable, volatile, keep last ``depth``; a
+    publisher at least 10).
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    offers = list(offers)
+    if role not in ('subscription', 'publisher'):
+        raise ValueError(f"role must be 'subscription' or 'publisher', got {role!r}")
+    if not offers:
+        return QoSProfile(depth=max(10, depth) if role == 'publisher' else depth)
+    combine = all if role == 'subscription' else any
+    reliable = combine(_offered(o, 'reliability') == 'reliable' for o in offers)
+    latched = combine(_offered(o, 'durability') == 'transient_local' for o in offers)
+    if role == 'subscription':
+        keep_all, n = False, depth
+    else:
+        keep_all = all(_offered(o, 'history') == 'keep_all' for o in offers)
+        n = max([_offered_depth(o) for o in offers] + [1])
+        if not latched:
+            n = max(n, depth)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=n,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)

@@ -4,21 +4,19 @@ The text is the main ``.msg`` file followed by every (transitive) dependency,
 each introduced by a line of 80 ``=`` and a ``MSG: pkg/Name`` line, in the
 order rosbag2's MCAP storage plugin uses (depth first, dependencies of one file
 sorted by name, each dependency once).  Files are found through the ament index
-(``<prefix>/share/ament_index/resource_index/packages/<pkg>`` marks a package,
-its files are in ``<prefix>/share/<pkg>/msg/<Name>.msg``).  The prefixes are
-``AMENT_PREFIX_PATH`` plus ``sys.prefix`` (the PyPI ROS wheels do not set the
-variable).  No rclpy needed.
+of :mod:`capsule_ros.paths` (``AMENT_PREFIX_PATH`` plus ``sys.prefix``; the
+files of a package are in ``<prefix>/share/<pkg>/msg/<Name>.msg``).  No rclpy needed.
 """
 from __future__ import annotations
 
-import os
 import re
-import sys
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ['MessageDefinitionError', 'ament_prefixes', 'package_share_directory',
-           'message_definition', 'split_type_name']
+from ..paths import ament_prefixes, share_dir
+
+__all__ = ['MessageDefinitionError', 'package_share_directory', 'message_definition',
+           'split_type_name']
 
 SEPARATOR = '=' * 80 + '\n'
 _TYPE_RE = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv|action)/)?([a-zA-Z][a-zA-Z0-9_]*)$')
@@ -34,22 +32,13 @@ class MessageDefinitionError(LookupError):
     """A message type whose definition files cannot be found or understood."""
 
 
-def ament_prefixes() -> list[str]:
-    """Install prefixes searched: ``AMENT_PREFIX_PATH`` entries, then ``sys.prefix``."""
-    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        prefixes.append(sys.prefix)
-    return prefixes
-
-
 def package_share_directory(package: str) -> Path:
     """``share/<package>`` of the first prefix whose ament index lists ``package``."""
-    for prefix in ament_prefixes():
-        marker = Path(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)
-        if marker.exists():
-            return Path(prefix, 'share', package)
-    raise MessageDefinitionError(f'package {package!r} is not in the ament index '
-                                 f'(prefixes: {", ".join(ament_prefixes())})')
+    share = share_dir(package)
+    if share is None:
+        raise MessageDefinitionError(f'package {package!r} is not in the ament index '
+                                     f'(prefixes: {", ".join(ament_prefixes())})')
+    return share
 
 
 def split_type_name(type_name: str) -> tuple[str, str, str]:
