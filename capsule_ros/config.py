@@ -45,11 +45,17 @@ def load_parameters_file(path: str | os.PathLike, node: str = SIMULATOR_NODE) ->
     """Flat ``{dotted.name: value}`` of ``node`` in a ROS 2 parameters file."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(path.read_text(encoding='utf-8'))
     except FileNotFoundError:
         raise ParameterError(f'parameters file {path} does not exist') from None
+    except IsADirectoryError:
+        raise ParameterError(f'parameters file {path} is a directory') from None
+    except UnicodeDecodeError:
+        raise ParameterError(f'parameters file {path} is not a text file (UTF-8)') from None
+    except OSError as exc:
+        raise ParameterError(f'cannot read parameters file {path}: {exc.strerror or exc}') from None
     except yaml.YAMLError as exc:
-        raise ParameterError(f'parameters file {path} is not valid YAML: {exc}') from None
+        raise ParameterError(f'parameters file {path} is not valid YAML: {_yaml_problem(exc)}') from None
     if not isinstance(doc, Mapping):
         raise ParameterError(f'parameters file {path} must map node names to ros__parameters')
     flat: dict[str, Any] = {}
@@ -65,6 +71,13 @@ def load_parameters_file(path: str | os.PathLike, node: str = SIMULATOR_NODE) ->
     if not found:
         raise ParameterError(f'{path}: no section "/**" or "{node}" with ros__parameters')
     return flat
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """One line: what the YAML parser found wrong and where."""
+    mark = getattr(exc, 'problem_mark', None)
+    what = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+    return f'{what} (line {mark.line + 1}, column {mark.column + 1})' if mark else what
 
 
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
