@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_analysis.py [--seconds S]`` (from the repo root).
 Prints: the generated recording (messages, size), the wall time of load_recording and of the
 analysis, and the messages per second the replay node reaches at a very high rate factor
-(no subscriber: the cost of reading + publishing) in its own ROS domain (10-39, loopback).
+(no subscriber: the cost of reading + publishing) in its own ROS domain (loopback;
+``CAPSULE_TEST_DOMAIN_ID`` or ``ROS_DOMAIN_ID`` when set, else 10-39 from the pid).
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ def main() -> int:
     ap.add_argument('--seconds', type=float, default=30.0, help='simulated seconds at 1 kHz')
     args = ap.parse_args()
     import test_bag_analysis as tb
-    from capsule_ros.analysis import bag_analysis as ba
+    from capsule_ros.analysis.recording import analyze_recording, load_recording, params_for
 
     with tempfile.TemporaryDirectory() as d:
         bag = Path(d) / 'bench.mcap'
@@ -33,22 +34,22 @@ def main() -> int:
         tb.write_recording(bag, duration=args.seconds)
         t_write = time.perf_counter() - t0
         t0 = time.perf_counter()
-        rec = ba.load_recording(bag)
+        rec = load_recording(bag)
         t_load = time.perf_counter() - t0
         n = sum(rec.counts.values())
         t0 = time.perf_counter()
-        params, _ = ba.params_for(rec, None)
-        s = ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
-                              coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
+        params, _ = params_for(rec, None)
+        s = analyze_recording(rec, params)
         t_an = time.perf_counter() - t0
         print(f'recording: {args.seconds:g} s simulated, {n} messages '
               f'({rec.t.size} capsule/state), {bag.stat().st_size / 1e6:.2f} MB; written in {t_write:.2f} s')
         print(f'load_recording: {t_load:.2f} s = {n / t_load:.0f} msg/s '
               f'({rec.t.size / t_load:.0f} capsule/state per s)')
-        print(f'analyze_series: {t_an * 1e3:.1f} ms ({s.period.label if s.period else "n/a"})')
+        print(f'analyze_series: {t_an * 1e3:.1f} ms ({s.motion.label if s.motion else "n/a"})')
 
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                   ROS_DOMAIN_ID=str(10 + os.getpid() % 30),
+                   ROS_DOMAIN_ID=(os.environ.get('CAPSULE_TEST_DOMAIN_ID')
+                                  or os.environ.get('ROS_DOMAIN_ID') or str(10 + os.getpid() % 30)),
                    PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
         t0 = time.perf_counter()
         out = subprocess.run([sys.executable, '-m', 'capsule_ros.nodes.replay', '--ros-args',

@@ -17,12 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_ros.analysis import bag_analysis as ba
+from capsule_ros.analysis import export, motion, recording, report
 from capsule_ros.model.params import Fold
+from capsule_ros.sim.contract import STATE_NAMES
 
 REPO = Path(__file__).resolve().parent.parent
-STATE_NAMES = ('x_c', 'v_c', 'x_m', 'v_m', 'x_r', 'v_r', 'F_e', 'F_i', 'F_x', 'F_y', 'M', 'F_f',
-               'F_resist', 'delta_max', 'gamma', 'stuck', 'late_forces')
 L, R = 15e-3, 5.5e-3
 T = 0.05          # excitation period [s]
 DUTY = 0.4
@@ -164,26 +163,26 @@ def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 def test_fold_crossing_is_the_first_sample_with_the_tail_past_the_fold():
     t = np.arange(0, 4.0, 1e-3)
     x = V * t
-    got = ba.fold_crossings(t, x, L, R, FOLDS)
+    got = motion.fold_crossings(t, x, L, R, FOLDS)
     for fold, tc in zip(FOLDS, got):
         exact = (fold.x_b + fold.w + L + R) / V
         assert tc is not None and exact < tc <= exact + 1e-3 + 1e-12
         # the tail is past the fold from then on and was not just before
         i = int(np.searchsorted(t, tc))
         assert x[i] - L - R > fold.x_b + fold.w >= x[i - 1] - L - R
-    assert ba.fold_crossings(t, x, L, R, [Fold(1.0, 1e-3, 1e-3)]) == [None]
+    assert motion.fold_crossings(t, x, L, R, [Fold(1.0, 1e-3, 1e-3)]) == [None]
 
 
 def test_going_back_before_crossing_is_not_a_crossing_and_first_touch():
     t = np.linspace(0, 1, 101)
     x = np.where(t < 0.5, t * 0.01, (1 - t) * 0.01)   # up to 5 mm and back
     fold = Fold(-0.018, 1e-3, 1e-3)   # tail -20.5 mm at x_c = 0, needs x_c > 3.5 mm
-    (tc,) = ba.fold_crossings(t, x, L, R, [fold])
+    (tc,) = motion.fold_crossings(t, x, L, R, [fold])
     assert tc is not None and 0.35 < tc <= 0.36 + 1e-12
     f_x = np.zeros_like(t)
-    assert ba.first_touch(t, f_x) is None
+    assert motion.first_touch(t, f_x) is None
     f_x[37:] = -1e-4
-    assert ba.first_touch(t, f_x) == pytest.approx(t[37])
+    assert motion.first_touch(t, f_x) == pytest.approx(t[37])
 
 
 def test_excitation_from_edges_ignores_holds_and_takes_the_last_regime():
@@ -195,14 +194,15 @@ def test_excitation_from_edges_ignores_holds_and_takes_the_last_regime():
     for k in range(6):       # then 10 Hz, D = 0.5, P_d 30 mN
         t += [base + k * 0.1, base + k * 0.1 + 0.05]
         f += [0.03, 0.0]
-    exc = ba.excitation_from_edges(np.array(t), np.array(f))
+    exc = motion.excitation_from_edges(np.array(t), np.array(f))
     assert exc.period == pytest.approx(0.1)
-    assert exc.duty_cycle == pytest.approx(0.5)
-    assert exc.amplitude == pytest.approx(0.03)
+    assert exc.wave.duty_cycle == pytest.approx(0.5)
+    assert exc.wave.amplitude == pytest.approx(0.03)
+    assert exc.wave.frequency == pytest.approx(10.0)
     assert exc.rising.size == 6 and exc.rising[0] == pytest.approx(0.5)
     assert exc.all_rising.size == 16
-    flat = ba.excitation_from_edges(np.array([0.0, 1.0]), np.array([0.0, 0.0]))
-    assert flat.period is None
+    flat = motion.excitation_from_edges(np.array([0.0, 1.0]), np.array([0.0, 0.0]))
+    assert flat.period is None and flat.wave is None and 'rising' in flat.note
 
 
 def _section_for(period: int, K: int, jitter: float = 0.0):
@@ -214,30 +214,31 @@ def _section_for(period: int, K: int, jitter: float = 0.0):
 
 
 @pytest.mark.parametrize('l', [1, 2, 3, 4])
-def test_period_class_finds_the_smallest_period(l):
+def test_steady_class_finds_the_smallest_period(l):
     K = 20
     pts = _section_for(l, K)
     front = np.array([1 + (i % l == 0) for i in range(K)])  # l + 1 front impacts per l periods
     rear = np.zeros(K, dtype=int)
-    pc = ba.period_class(pts, front, rear, scale=(1.0, 1.0))
-    assert (pc.l, pc.m, pc.n) == (l, l + 1, 0)
+    pc = motion.steady_class(pts, front, rear, scale=(1.0, 1.0))
+    assert (pc.period, pc.front, pc.rear) == (l, l + 1, 0)
+    assert pc.periods == K and pc.mismatch <= 1e-3
     assert pc.label == f'P-{l}-{l + 1}-0'
 
 
-def test_period_class_irregular_and_count_mismatch():
+def test_steady_class_irregular_and_count_mismatch():
     K = 20
     rng = np.random.default_rng(2)
-    pc = ba.period_class(rng.normal(size=(K + 1, 2)), np.ones(K, int), np.zeros(K, int), (1.0, 1.0))
+    pc = motion.steady_class(rng.normal(size=(K + 1, 2)), np.ones(K, int), np.zeros(K, int), (1.0, 1.0))
     assert not pc.periodic and pc.label == 'irregular'
     # points repeat every period but the impact counts only every second period: P-2
     pts = _section_for(1, K)
     front = np.array([i % 2 for i in range(K)])
-    pc = ba.period_class(pts, front, np.zeros(K, int), (1.0, 1.0))
+    pc = motion.steady_class(pts, front, np.zeros(K, int), (1.0, 1.0))
     assert pc.label == 'P-2-1-0'
     # small noise below the tolerance is still periodic, above it is not
-    assert ba.period_class(_section_for(1, K, 1e-5), np.ones(K, int), np.zeros(K, int),
+    assert motion.steady_class(_section_for(1, K, 1e-5), np.ones(K, int), np.zeros(K, int),
                            (1.0, 1.0), rtol=1e-3).label == 'P-1-1-0'
-    assert not ba.period_class(_section_for(1, K, 1e-2), np.ones(K, int), np.zeros(K, int),
+    assert not motion.steady_class(_section_for(1, K, 1e-2), np.ones(K, int), np.zeros(K, int),
                                (1.0, 1.0), rtol=1e-3).periodic
 
 
@@ -253,7 +254,7 @@ def test_flatten_message_names_joint_state_elements():
     enc, text = message_definition('sensor_msgs/msg/JointState')
     schema = Schema(id=1, name='sensor_msgs/msg/JointState', encoding=enc, data=text.encode())
     decode = DecoderFactory().decoder_for('cdr', schema)
-    flat = ba.flatten_message(decode(serialize_message(js)))
+    flat = export.flatten_message(decode(serialize_message(js)))
     assert flat['position.x_c'] == 1.5 and flat['position.v_c'] == -2.0
     assert flat['name'] == 'x_c;v_c'
     assert flat['header.frame_id'] == 'intestine'
@@ -262,14 +263,14 @@ def test_flatten_message_names_joint_state_elements():
 
 # ------------------------------------------------------------------ on a generated recording
 def test_load_and_analyze_generated_recording(run_bag):
-    rec = ba.load_recording(run_bag)
+    rec = recording.load_recording(run_bag)
     assert rec.truncated is None
     assert rec.t.size == int(DURATION * RATE) + 1
     assert rec.t[0] == 0.0 and rec.t[-1] == pytest.approx(DURATION)
-    params, source = ba.params_for(rec, None)
+    params, source = recording.params_for(rec, None)
     assert 'recording' in source
     assert params.folds == tuple(sorted(FOLDS, key=lambda f: f.x_b))  # not default.yaml's fold
-    s = ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+    s = motion.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                           coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
     assert s.duration == pytest.approx(DURATION)
     assert s.distance == pytest.approx(V * DURATION)
@@ -283,9 +284,9 @@ def test_load_and_analyze_generated_recording(run_bag):
             assert exact < tc <= exact + 1.0e-3 + 1e-9
     assert s.crossings[0] is not None   # the data are made so that the first fold is crossed
     assert s.excitation.period == pytest.approx(T)
-    assert s.excitation.duty_cycle == pytest.approx(DUTY)
-    assert s.excitation.amplitude == pytest.approx(0.01)
-    assert s.period is not None and s.period.label == 'P-2-2-1'
+    assert s.excitation.wave.duty_cycle == pytest.approx(DUTY)
+    assert s.excitation.wave.amplitude == pytest.approx(0.01)
+    assert s.motion is not None and s.motion.label == 'P-2-2-1'
     assert s.front_per_period == pytest.approx(1.0)
     assert s.rear_per_period == pytest.approx(0.5)
     # the section is the motion at t = kT (independent evaluation of the formula)
@@ -329,10 +330,46 @@ def test_folds_from_config_when_the_recording_has_no_parameters(tmp_path):
     assert 'folds (from config/default.yaml): 1' in r.stdout
 
 
+def test_recording_report_is_what_analyze_prints(run_bag, tmp_path):
+    """The launcher's end-of-run text: the analyze summary plus the messages per topic."""
+    from capsule_ros.bag import summary
+    text = report.recording_report(run_bag)
+    r = cli(str(run_bag))
+    assert r.returncode == 0, r.stderr
+    assert text.startswith(r.stdout.rstrip('\n'))
+    counts = {name: ts.message_count for name, ts in summary(run_bag).topics.items()}
+    tail = text.split('messages per topic:\n', 1)[1].splitlines()
+    assert {ln.split()[0]: int(ln.split()[1]) for ln in tail} == counts
+    assert counts['/capsule/state'] == int(DURATION * RATE) + 1
+    # without recorded parameters: the file and the --set overrides
+    bag = write_recording(tmp_path / 'noparams.mcap', params=False, duration=0.5)
+    text = report.recording_report(bag, overrides=['folds.position=[0.001]',
+                                                   'folds.height=[0.001]',
+                                                   'folds.half_width=[0.002]'], per_topic=False)
+    assert 'folds (from config/default.yaml): 1' in text and 'x_b = 1.000 mm' in text
+    assert 'messages per topic' not in text
+    with pytest.raises(ValueError, match='not an MCAP'):
+        report.recording_report(_text_file(tmp_path))
+
+
+def _text_file(tmp_path: Path) -> Path:
+    p = tmp_path / 'text.mcap'
+    p.write_text('hello\n')
+    return p
+
+
+def test_required_quantities_are_state_fields():
+    assert set(motion.REQUIRED_STATE) <= set(STATE_NAMES)
+
+
 # ------------------------------------------------------------------ refusals
 def _refused(r: subprocess.CompletedProcess, *words: str) -> None:
+    """Exit code 2, one line on stderr naming what was wrong, nothing analysed."""
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert 'Traceback' not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert r.stderr.startswith('capsule-ros analyze: error: '), r.stderr
+    assert r.stdout == '', r.stdout
     for w in words:
         assert w in r.stderr, r.stderr
 
@@ -348,6 +385,38 @@ def test_refuses_not_mcap_empty_missing(tmp_path):
     nostate = write_recording(tmp_path / 'nostate.mcap', state=False, duration=0.2)
     _refused(cli(str(nostate)), '/capsule/state', '/coil/force')
     _refused(cli(str(nostate), '--csv-topics', 'capsule/state'), '--out')
+
+
+def test_refuses_directories_garbage_and_bad_output(run_bag, tmp_path):
+    empty_dir = tmp_path / 'nothing'
+    empty_dir.mkdir()
+    _refused(cli(str(empty_dir)), str(empty_dir), 'without .mcap files')
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(bytes(range(256)) * 20)
+    _refused(cli(str(junk)), 'not an MCAP file')
+    # the magic, then garbage: nothing readable
+    magic = tmp_path / 'magic.mcap'
+    magic.write_bytes(b'\x89MCAP0\r\n' + bytes(range(255, -1, -1)) * 20)
+    _refused(cli(str(magic)), '/capsule/state')
+    _refused(cli(str(run_bag), '--out', str(run_bag)), '--out', 'not a directory')
+
+
+def test_refuses_a_bad_config(tmp_path):
+    bag = write_recording(tmp_path / 'noparams.mcap', params=False, duration=0.2)
+    bad_yaml = tmp_path / 'bad.yaml'
+    bad_yaml.write_text('/**: {ros__parameters: [1, 2\n')
+    binary = tmp_path / 'binary.yaml'
+    binary.write_bytes(bytes([0xc0, 0xff, 0x00, 0x81]) * 64)
+    not_params = tmp_path / 'list.yaml'
+    not_params.write_text('- 1\n- 2\n')
+    a_dir = tmp_path / 'conf.d'
+    a_dir.mkdir()
+    for config, words in ((tmp_path / 'missing.yaml', ('does not exist',)),
+                          (a_dir, ('is a directory',)),
+                          (bad_yaml, ('not valid YAML', 'line')),
+                          (binary, ('not a text file',)),
+                          (not_params, ('ros__parameters',))):
+        _refused(cli(str(bag), '--config', str(config)), str(config), *words)
 
 
 def test_refuses_state_without_needed_quantities(tmp_path):
@@ -371,12 +440,12 @@ def test_truncated_file_is_read_as_far_as_possible(tmp_path):
     data = full.read_bytes()
     cut = tmp_path / 'cut.mcap'
     cut.write_bytes(data[:int(len(data) * 0.6)])
-    rec = ba.load_recording(cut)
+    rec = recording.load_recording(cut)
     assert rec.truncated is not None
     n_full = int(DURATION * RATE) + 1
     assert 0.3 * n_full < rec.t.size < n_full
     # what was read is exact: the first samples of the full file
-    ref = ba.load_recording(full)
+    ref = recording.load_recording(full)
     np.testing.assert_array_equal(rec.state['x_c'], ref.state['x_c'][:rec.t.size])
     r = cli(str(cut))
     assert r.returncode == 0, r.stderr
@@ -444,12 +513,12 @@ def _rosbags_read(path: Path) -> dict[str, list]:
 def test_analysis_of_a_recording_of_the_real_nodes(real_bag, tmp_path):
     from capsule_ros.config import load_capsule_params
 
-    rec = ba.load_recording(real_bag)
+    rec = recording.load_recording(real_bag)
     assert rec.truncated is None
-    params, source = ba.params_for(rec, REPO / 'config' / 'default.yaml')
+    params, source = recording.params_for(rec, REPO / 'config' / 'default.yaml')
     ref = load_capsule_params(REPO / 'config' / 'default.yaml')
     assert params.folds == ref.folds and params.L == ref.L and params.R == ref.R, source
-    s = ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+    s = motion.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                           coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
 
     other = _rosbags_read(real_bag)
@@ -470,8 +539,8 @@ def test_analysis_of_a_recording_of_the_real_nodes(real_bag, tmp_path):
     # excitation as set on the coil driver
     exc = s.excitation
     assert exc.period == pytest.approx(0.05, abs=1e-9)
-    assert exc.amplitude == pytest.approx(REAL_AMPLITUDE)
-    assert exc.duty_cycle == pytest.approx(0.5, abs=1e-6)
+    assert exc.wave.amplitude == pytest.approx(REAL_AMPLITUDE)
+    assert exc.wave.duty_cycle == pytest.approx(0.5, abs=1e-6)
     # steady state: the last 20 periods; the section is the recorded state at t = kT
     assert s.steady_starts.size == 21
     assert s.steady_starts[-1] == pytest.approx(REAL_END)
@@ -489,18 +558,18 @@ def test_analysis_of_a_recording_of_the_real_nodes(real_bag, tmp_path):
                       ('rear_impact_start', s.rear_per_period)):
         n_in = sum(lo <= x < hi for x in ev_t[name])
         assert per == pytest.approx(n_in / 20)
-    assert s.period is not None
-    if s.period.periodic:
-        assert s.period.m == pytest.approx(s.front_per_period * s.period.l)
-        assert s.period.n == pytest.approx(s.rear_per_period * s.period.l)
+    assert s.motion is not None
+    if s.motion.periodic:
+        assert s.motion.front == pytest.approx(s.front_per_period * s.motion.period)
+        assert s.motion.rear == pytest.approx(s.rear_per_period * s.motion.period)
         # the section really repeats after l periods
-        l = s.period.l
+        l = s.motion.period
         assert np.max(np.abs(s.section[l:, 1] - s.section[:-l, 1])) <= 1e-3 * np.ptp(
             col['v_r'][idx[0]:idx[-1] + 1])
 
     r = cli(str(real_bag), '--out', str(tmp_path / 'out'))
     assert r.returncode == 0, r.stderr
-    assert f'period class: {s.period.label}' in r.stdout
+    assert f'period class: {s.motion.label}' in r.stdout
     assert len(list((tmp_path / 'out').glob('*.png'))) == 4
 
 
@@ -518,16 +587,16 @@ def _copy(dst: Path, messages) -> Path:
     return dst
 
 
-def _same_summary(a: ba.Summary, b: ba.Summary) -> None:
+def _same_summary(a: motion.Summary, b: motion.Summary) -> None:
     assert (a.t0, a.t1, a.x0, a.x1, a.samples) == (b.t0, b.t1, b.x0, b.x1, b.samples)
     assert a.crossings == b.crossings and a.first_touch == b.first_touch
-    assert a.period == b.period
+    assert a.motion == b.motion
     np.testing.assert_array_equal(a.section, b.section)
 
 
-def _summarize(rec: ba.Recording) -> ba.Summary:
-    params, _ = ba.params_for(rec, None)
-    return ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+def _summarize(rec: recording.Recording) -> motion.Summary:
+    params, _ = recording.params_for(rec, None)
+    return motion.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                              coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
 
 
@@ -539,8 +608,8 @@ def test_split_run_is_analysed_as_one(run_bag, tmp_path):
     d.mkdir()
     _copy(d / 'run_0.mcap', msgs[:half])
     _copy(d / 'run_1.mcap', msgs[half:])
-    whole = _summarize(ba.load_recording(run_bag))
-    rec = ba.load_recording([d / 'run_0.mcap', d / 'run_1.mcap'])
+    whole = _summarize(recording.load_recording(run_bag))
+    rec = recording.load_recording([d / 'run_0.mcap', d / 'run_1.mcap'])
     _same_summary(_summarize(rec), whole)
     assert len(rec.paths) == 2
     for arg in (d, d / 'run.mcap'):   # the directory, or the stem of the split files
@@ -558,9 +627,9 @@ def test_after_a_reset_only_the_last_run_counts(run_bag, tmp_path):
     # a first run of 0.6 s that is reset, then the whole run again (log times go on)
     aborted = [m for m in msgs if m.log_time_ns - msgs[0].log_time_ns < 600_000_000]
     again = [m._replace(log_time_ns=m.log_time_ns + span) for m in msgs]
-    rec = ba.load_recording(_copy(tmp_path / 'reset.mcap', aborted + again))
+    rec = recording.load_recording(_copy(tmp_path / 'reset.mcap', aborted + again))
     assert any('reset' in n for n in rec.notes)
-    _same_summary(_summarize(rec), _summarize(ba.load_recording(run_bag)))
+    _same_summary(_summarize(rec), _summarize(recording.load_recording(run_bag)))
 
 
 def test_analysis_needs_no_ros(run_bag, tmp_path):
@@ -628,14 +697,14 @@ def test_replayed_real_recording_records_and_analyses_the_same(real_bag, tmp_pat
     assert set(got) == set(topics)
     for t in topics:
         assert got[t] == orig[t], t
-    a, b = ba.load_recording(real_bag), ba.load_recording(again)
+    a, b = recording.load_recording(real_bag), recording.load_recording(again)
     cfg = REPO / 'config' / 'default.yaml'
     _same_summary(_summarize_with(a, cfg), _summarize_with(b, cfg))
 
 
-def _summarize_with(rec: ba.Recording, config: Path) -> ba.Summary:
-    params, _ = ba.params_for(rec, config)
-    return ba.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+def _summarize_with(rec: recording.Recording, config: Path) -> motion.Summary:
+    params, _ = recording.params_for(rec, config)
+    return motion.analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
                              coil_t=rec.coil_t, coil_f=rec.coil_f, impacts=rec.impacts)
 
 
@@ -665,7 +734,7 @@ def test_recording_cut_by_a_killed_recorder(tmp_path):
         for p in reversed(procs):
             p.stop()
         probe.close()
-    rec_ = ba.load_recording(bag)
+    rec_ = recording.load_recording(bag)
     assert rec_.truncated is not None
     assert rec_.t.size > 100
     assert np.all(np.diff(rec_.t) > 0)   # what was read is a clean prefix of the run
@@ -680,22 +749,22 @@ def test_section_from_samples_events_or_interpolation():
     t = np.arange(0, 1.0 + 1e-12, 1e-3)
     x, v = np.sin(7 * t), np.cos(7 * t)
     on_grid = np.array([0.1, 0.2, 0.3])
-    sec, how = ba.section_at(t, x, v, on_grid)
+    sec, how = motion.section_at(t, x, v, on_grid)
     assert how == 'samples'
     np.testing.assert_array_equal(sec[:, 0], x[[100, 200, 300]])
     off_grid = np.array([1 / 30, 2 / 30, 3 / 30])
-    sec, how = ba.section_at(t, x, v, off_grid)
+    sec, how = motion.section_at(t, x, v, off_grid)
     assert how == 'interpolated'
     assert np.max(np.abs(sec[:, 0] - np.sin(7 * off_grid))) < 1e-4  # linear interpolation
     events = np.column_stack([off_grid + 1e-9, np.sin(7 * off_grid), np.cos(7 * off_grid)])
     events = np.vstack([events, [[0.5, 9.0, 9.0]]])   # an unrelated edge (a falling one)
-    sec, how = ba.section_at(t, x, v, off_grid, events)
+    sec, how = motion.section_at(t, x, v, off_grid, events)
     assert how == 'events'
     np.testing.assert_array_equal(sec, events[:3, 1:])
     # an event missing for one start: not exact, fall back
-    _, how = ba.section_at(t, x, v, off_grid, events[1:])
+    _, how = motion.section_at(t, x, v, off_grid, events[1:])
     assert how == 'interpolated'
-    assert ba._grid_repeat(1 / 30, 1e-3) == 3 and ba._grid_repeat(0.05, 1e-3) == 1
+    assert motion._grid_repeat(1 / 30, 1e-3) == 3 and motion._grid_repeat(0.05, 1e-3) == 1
 
 
 def test_off_grid_period_is_flagged_and_events_make_it_exact():
@@ -714,16 +783,16 @@ def test_off_grid_period_is_flagged_and_events_make_it_exact():
     coil_t = np.concatenate([k * Tq, (k + 0.5) * Tq])
     coil_f = np.concatenate([np.full(k.size, 0.01), np.zeros(k.size)])
     imp = {'rear_impact_start': k[:-1] * Tq + 0.3 * Tq}
-    s = ba.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
+    s = motion.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
                           impacts=imp, steady_periods=30)
     assert s.section_method == 'interpolated'
     assert any('interpolated' in n and 'every 3 periods' in n for n in s.notes)
-    assert 'UNRELIABLE' in ba.format_summary(s)
+    assert 'UNRELIABLE' in report.format_summary(s)
     starts = k * Tq
     exact = np.column_stack([starts, 1e-5 * np.sin(w * starts), np.full(starts.size, 0.0)])
     exact[:, 2] = 0.0   # the same state at every start: period 1
-    s = ba.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
+    s = motion.analyze_series(t, state, L=L, R=R, folds=[], coil_t=coil_t, coil_f=coil_f,
                           impacts=imp, steady_periods=30, edge_states=exact)
     assert s.section_method == 'events'
-    assert s.period.label == 'P-1-0-1'
-    assert 'UNRELIABLE' not in ba.format_summary(s)
+    assert s.motion.label == 'P-1-0-1'
+    assert 'UNRELIABLE' not in report.format_summary(s)

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from capsule_ros.analysis.classify import (IRREGULAR, MotionClass, classify, family_of_label,
-                                           impacts_per_period, paper_label)
+from capsule_ros.analysis.classify import (IRREGULAR, MotionClass, classify, counts_per_period,
+                                           family_of_label, impacts_per_period, paper_label)
 
 
 def logistic(r, n, x0=0.3, skip=2000):
@@ -133,3 +133,45 @@ def test_labels():
     assert family_of_label('irregular') == 'irregular'
     assert family_of_label('none') == 'none'
     assert str(MotionClass(2, 1, 0)) == 'P-2-1-0'
+
+
+def test_impacts_on_the_last_edge_belong_to_the_next_period():
+    """Half-open periods all through: an impact exactly at the end of the window is outside."""
+    starts = np.array([0.0, 1.0, 2.0])
+    assert counts_per_period(starts, [0.0, 1.0, 2.0]).tolist() == [1, 1]
+    assert counts_per_period(starts, [2.0, 2.5, -1.0]).tolist() == [0, 0]
+    assert counts_per_period([0.0], [0.0]).size == 0
+    front, rear = impacts_per_period([2.0, 1.999], [1, 3], starts, front_kind=1, rear_kind=3)
+    assert front.tolist() == [0, 0] and rear.tolist() == [0, 1]
+
+
+def test_one_motion_class_for_sweeps_and_recordings():
+    """MotionClass carries how it was found (periods, mismatch) without changing what it is."""
+    from capsule_ros.analysis import motion, sweep
+
+    assert motion.MotionClass is MotionClass and sweep.MotionClass is MotionClass
+    rng = np.random.default_rng(5)
+    base = np.tile([0.05, -0.02], (21, 1))
+    noisy = base + 1e-6 * rng.normal(size=base.shape)
+    mc = classify(noisy, np.ones(20, int), np.full(20, 2))
+    assert mc == MotionClass(1, 1, 2) and mc.periodic
+    assert mc.periods == 20
+    # the mismatch is the tolerance test's own figure: |s[i + 1] - s[i]| over the column scale
+    expected = np.max(np.abs(np.diff(noisy, axis=0)) / np.max(np.abs(noisy), axis=0))
+    assert mc.mismatch == pytest.approx(expected) and mc.mismatch <= 1e-3
+    assert mc.paper_label == 'P-1-2-1' == paper_label(mc.label)
+    chaos = rng.normal(size=(21, 2))
+    irr = classify(chaos, zeros(20), zeros(20))
+    assert irr == IRREGULAR and not irr.periodic and irr.paper_label == 'irregular'
+    assert irr.periods == 20
+    # irregular: the smallest mismatch over the shifts tried (1 .. 10)
+    scale = np.max(np.abs(chaos), axis=0)
+    assert irr.mismatch == pytest.approx(min(
+        np.max(np.abs(chaos[l:] - chaos[:-l]) / scale) for l in range(1, 11)))
+    assert irr.mismatch > 1e-3
+    assert hash(MotionClass(2, 1, 0, periods=20, mismatch=0.1)) == hash(MotionClass(2, 1, 0))
+    assert classify(np.full(21, np.nan), zeros(20), zeros(20)).periods == 20
+    # the recording analysis classifies with the same class
+    pts = np.tile([1e-4, 0.01], (21, 1))
+    st = motion.steady_class(pts, np.ones(20, int), zeros(20), scale=(1e-4, 0.01))
+    assert isinstance(st, MotionClass) and st.label == 'P-1-1-0' and st.mismatch == 0.0

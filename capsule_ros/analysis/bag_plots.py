@@ -6,10 +6,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .bag_analysis import Summary
 from .figures import pyplot, save
-
-
+from .motion import Summary, poincare_section
 
 
 def _shade_folds(ax, folds: Sequence, horizontal: bool = True) -> None:
@@ -49,7 +47,7 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
         ax.plot(x_r[win], v_r[win], color='k', lw=0.7, label='steady state')
     ax.set_xlabel('relative displacement $x_r$ [mm]')
     ax.set_ylabel('relative velocity $v_r$ [m/s]')
-    ax.set_title('phase portrait' + (f' ({s.period.label})' if s.period else ''))
+    ax.set_title('phase portrait' + (f' ({s.motion.label})' if s.motion else ''))
     ax.legend()
     ax.grid(alpha=0.3)
     paths.append(save(fig, out / 'phase_portrait.png', dpi=110))
@@ -70,7 +68,6 @@ def write_plots(out: str | Path, t: np.ndarray, state: Mapping[str, np.ndarray],
     fig, ax = plt.subplots(figsize=(6.5, 5))
     exc = s.excitation
     if exc is not None and exc.all_rising.size:
-        from .bag_analysis import poincare_section
         allp = poincare_section(t, state['x_r'], state['v_r'], exc.all_rising)
         ax.plot(allp[:, 0] * 1e3, allp[:, 1], '.', color='0.6', ms=3, label='every period start')
     if s.section.size:

@@ -15,20 +15,26 @@ tolerance, and the impact counts of each period repeat too.  Its label is
 counted over ``l`` consecutive periods (so P-3-5-0 has five front impacts in three
 periods).  No shift up to ``max_period`` repeating means ``'irregular'``.
 
-This is the naming of :mod:`capsule_ros.model.dynamics` (``EventKind``).  With
+This is the naming of :mod:`capsule_ros.model.dynamics` (``EventKind``) and of the
+``front_impact_start`` / ``rear_impact_start`` events on ``capsule/impacts``.  With
 Table 1 the motions at small ``P_d`` hit the rear spring only, so the paper's
 "P-1-2-0" appears here as ``P-1-0-2``; :func:`paper_label` swaps the two counts
 for a side-by-side reading (see docs/sec33.md).
+
+One class, :class:`MotionClass`, for every user: the Sec. 3.3 sweeps
+(:mod:`capsule_ros.analysis.sweep`) and the analysis of a recording
+(:mod:`capsule_ros.analysis.motion`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ['MotionClass', 'IRREGULAR', 'classify', 'impacts_per_period', 'paper_label',
-           'FAMILY_COLOURS', 'family_of_label']
+__all__ = ['MotionClass', 'IRREGULAR', 'classify', 'counts_per_period', 'impacts_per_period',
+           'paper_label', 'FAMILY_COLOURS', 'family_of_label']
 
 #: colours of Figs. 8a, 11a, 12a, 13a: period-1 blue, period-2 green, irregular red
 FAMILY_COLOURS = {'period-1': 'tab:blue', 'period-2': 'tab:green', 'irregular': 'tab:red',
@@ -37,17 +43,35 @@ FAMILY_COLOURS = {'period-1': 'tab:blue', 'period-2': 'tab:green', 'irregular': 
 
 @dataclass(frozen=True)
 class MotionClass:
-    """Result of :func:`classify`; ``period`` is None for an irregular motion."""
+    """``P-l-m-n`` (``period`` l, ``front`` m, ``rear`` n) or irregular (``period`` None).
+
+    Two classes are equal when their labels are: ``periods`` and ``mismatch`` say how
+    the class was found and take no part in the comparison.
+    """
 
     period: int | None
     front: int = 0   #: front (k1/g1) impact starts per ``period`` periods
     rear: int = 0    #: rear (k2/g2) impact starts per ``period`` periods
+    #: periods of the window that was classified (0: not recorded)
+    periods: int = field(default=0, compare=False)
+    #: largest ``|s[i + l] - s[i]| / scale`` at the accepted shift ``l`` (periodic: at most
+    #: ``rtol``); irregular: the smallest such figure over the shifts tried (NaN: none tried)
+    mismatch: float = field(default=math.nan, compare=False)
+
+    @property
+    def periodic(self) -> bool:
+        return self.period is not None
 
     @property
     def label(self) -> str:
         if self.period is None:
             return 'irregular'
         return f'P-{self.period}-{self.front}-{self.rear}'
+
+    @property
+    def paper_label(self) -> str:
+        """:attr:`label` with front and rear swapped, as the paper names them (see the module)."""
+        return paper_label(self.label)
 
     @property
     def family(self) -> str:
@@ -81,18 +105,22 @@ def paper_label(label: str) -> str:
     return f'P-{l}-{n}-{m}'
 
 
+def counts_per_period(period_starts: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Number of ``times`` in each half-open period ``[period_starts[i], period_starts[i+1])``."""
+    edges = np.asarray(period_starts, dtype=np.float64)
+    if edges.size < 2:
+        return np.zeros(0, dtype=np.int64)
+    t = np.sort(np.asarray(times, dtype=np.float64).reshape(-1))
+    return np.diff(np.searchsorted(t, edges, side='left')).astype(np.int64)
+
+
 def impacts_per_period(times: np.ndarray, kinds: np.ndarray, period_starts: np.ndarray,
                        front_kind: int, rear_kind: int) -> tuple[np.ndarray, np.ndarray]:
     """Front and rear impact starts in each ``[period_starts[i], period_starts[i+1])``."""
     times = np.asarray(times, dtype=np.float64)
     kinds = np.asarray(kinds)
-    edges = np.asarray(period_starts, dtype=np.float64)
-    out = []
-    for kind in (front_kind, rear_kind):
-        t = times[kinds == kind]
-        counts, _ = np.histogram(t, bins=edges)
-        out.append(counts.astype(np.int64))
-    return out[0], out[1]
+    return (counts_per_period(period_starts, times[kinds == front_kind]),
+            counts_per_period(period_starts, times[kinds == rear_kind]))
 
 
 def classify(section: np.ndarray, front_counts: np.ndarray, rear_counts: np.ndarray,
@@ -123,7 +151,7 @@ def classify(section: np.ndarray, front_counts: np.ndarray, rear_counts: np.ndar
         raise ValueError(f'need n + 1 section rows for n periods of counts, got {s.shape[0]} rows, '
                          f'{fc.size} and {rc.size} counts')
     if not np.all(np.isfinite(s)):
-        return IRREGULAR
+        return MotionClass(None, periods=n)
     g = np.arange(s.shape[1]) if groups is None else np.asarray(groups, dtype=np.int64)
     if g.shape != (s.shape[1],):
         raise ValueError(f'groups must name one group per column ({s.shape[1]}), got {g.shape}')
@@ -134,13 +162,25 @@ def classify(section: np.ndarray, front_counts: np.ndarray, rear_counts: np.ndar
     floors = np.broadcast_to(np.asarray(floor, dtype=np.float64), (int(g.max()) + 1,))
     scale = np.array([max(mag[g == gi].max(), floors[gi]) for gi in g])
     tol = rtol * scale
-    for l in range(1, min(max_period, n // 2) + 1):
+    top = min(max_period, n // 2)
+    best = math.inf
+    for l in range(1, top + 1):
         d = s[l:] - s[:-l]
         if dcols.any():
             d[:, dcols] -= 0.5 * (d[:, dcols].max(axis=0) + d[:, dcols].min(axis=0))
+        mismatch = _normalized(d, scale)
+        best = min(best, mismatch)
         if not np.all(np.abs(d) <= tol):
             continue
         if not (np.array_equal(fc[l:], fc[:-l]) and np.array_equal(rc[l:], rc[:-l])):
             continue
-        return MotionClass(l, int(fc[-l:].sum()), int(rc[-l:].sum()))
-    return IRREGULAR
+        return MotionClass(l, int(fc[-l:].sum()), int(rc[-l:].sum()), n, mismatch)
+    return MotionClass(None, periods=n, mismatch=best if top >= 1 else math.nan)
+
+
+def _normalized(d: np.ndarray, scale: np.ndarray) -> float:
+    """``max |d| / scale`` (a column of scale 0: 0 where d is 0, else inf)."""
+    a = np.abs(d)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        r = np.where(scale > 0, a / np.where(scale > 0, scale, 1.0), np.where(a > 0, np.inf, 0.0))
+    return float(r.max()) if r.size else 0.0

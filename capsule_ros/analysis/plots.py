@@ -9,8 +9,6 @@ import numpy as np
 from .figures import pyplot, save
 
 
-
-
 def plot_force_curve(curves: Mapping[str, Mapping[str, np.ndarray]], path: str | Path,
                      folds: Sequence = ()) -> Path:
     """-F_x and gamma (and delta_max) against x_c, in mm and mN, like Figs. 6-7.

@@ -75,6 +75,8 @@ def resolve_bag(path: str | Path) -> list[Path]:
             split = split_paths(p / (stems.pop() + '.mcap'))
             if len(split) == len(found):
                 return split
+        if not found:
+            raise ValueError(f'{p} is a directory without .mcap files')
         raise ValueError(f'{p} is a directory with {len(found)} .mcap files that are not the '
                          'split files of one run; name the file')
     if p.exists():
@@ -86,29 +88,37 @@ def resolve_bag(path: str | Path) -> list[Path]:
 
 
 def cmd_analyze(args) -> int:
-    from ..analysis.bag_analysis import analyze_series, format_summary, load_recording, params_for, \
-        write_topic_csv, BagAnalysisError
+    from ..analysis.export import write_topic_csv
+    from ..analysis.motion import AnalysisError
+    from ..analysis.recording import analyze_recording, load_recording, params_for
+    from ..analysis.report import format_summary
 
     topics = ['/' + t.strip().lstrip('/') for t in args.csv_topics.split(',') if t.strip()]
     if topics and not args.out:
         raise ValueError('--csv-topics needs --out DIR')
-    try:
-        bags = resolve_bag(args.bag)
-        bag = bags[0]
-        rec = load_recording(bags, extra_topics=topics)
-    except PermissionError as exc:
-        raise ValueError(f'cannot read {args.bag}: {exc}') from None
-    missing = [t for t in topics if not rec.messages.get(t)]
-    if missing:
-        raise BagAnalysisError(f'{bag}: no messages on {", ".join(missing)} for the CSV export '
-                               f'(topics with messages: {", ".join(sorted(rec.counts))})')
-    params, source = params_for(rec, args.config)
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore', RuntimeWarning)
-        summary = analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
-                                 coil_t=rec.coil_t if rec.coil_t.size else None, coil_f=rec.coil_f,
-                                 impacts=rec.impacts, steady_periods=args.steady_periods,
-                                 rtol=args.tolerance, edge_states=rec.edge_states)
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f'--out {args.out} exists and is not a directory')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        try:
+            bags = resolve_bag(args.bag)
+            bag = bags[0]
+            rec = load_recording(bags, extra_topics=topics)
+            missing = [t for t in topics if not rec.messages.get(t)]
+            if missing:
+                raise AnalysisError(f'{bag}: no messages on {", ".join(missing)} for the CSV export '
+                                    f'(topics with messages: {", ".join(sorted(rec.counts))})')
+            params, source = params_for(rec, args.config)
+        except FileNotFoundError:
+            raise
+        except OSError as exc:   # a directory, no permission, an I/O error
+            raise ValueError(f'cannot read {exc.filename or args.bag}: '
+                             f'{exc.strerror or exc}') from None
+        summary = analyze_recording(rec, params, steady_periods=args.steady_periods,
+                                    rtol=args.tolerance)
+    for w in caught:
+        if not issubclass(w.category, (DeprecationWarning, RuntimeWarning)):
+            print(f'capsule-ros analyze: warning: {w.message}', file=sys.stderr)
     try:
         print(format_summary(summary, rec, source), flush=True)
     except BrokenPipeError:  # `capsule-ros analyze RUN.mcap | head`

@@ -1,0 +1,263 @@
+"""An MCAP recording of the capsule_ros nodes -> arrays, without ROS.
+
+:func:`load_recording` reads the topics the analysis uses with the crash-tolerant
+reader of :mod:`capsule_ros.bag.reader` into a :class:`Recording`; :func:`params_for`
+gives the capsule parameters of the run; :func:`analyze_recording` runs
+:func:`capsule_ros.analysis.motion.analyze_series` on it.
+
+Times are simulation time: the ``header.stamp`` of ``capsule/state`` and of
+``coil/force`` (the recorder's log times are wall-clock receive times).
+
+The fold list, ``L`` and ``R`` come from the simulator's parameters when the
+recording holds them (``/parameter_events`` messages of ``capsule_simulator``:
+its declarations at start-up and any later change, the last value wins), else
+from a parameters file.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from ..model.params import CapsuleParams, ParameterError
+from ..sim.contract import COIL_FORCE, IMPACTS, SIMULATOR_NODE, STATE
+from .motion import REQUIRED_STATE, AnalysisError, Summary, analyze_series
+
+__all__ = ['Recording', 'load_recording', 'params_from_events', 'params_for',
+           'analyze_recording', 'STATE_TOPIC', 'COIL_TOPIC', 'IMPACTS_TOPIC',
+           'PARAM_EVENTS_TOPIC', 'FORCE_CHANGE']
+
+#: the topics read, as the recorder names them (absolute)
+STATE_TOPIC = '/' + STATE
+COIL_TOPIC = '/' + COIL_FORCE
+IMPACTS_TOPIC = '/' + IMPACTS
+PARAM_EVENTS_TOPIC = '/parameter_events'   # ROS's own topic
+#: event name of the exact state at an excitation edge, read when a recording has it.  Not a
+#: name of the contract (``sim.contract.EVENT_NAMES``): the simulator does not publish it
+FORCE_CHANGE = 'force_change'
+_PARAMS_NEEDED = ('folds.position', 'folds.height', 'folds.half_width')
+
+
+@dataclass
+class Recording:
+    """The topics of one MCAP file the analysis uses, as arrays (sim time in s)."""
+
+    path: Path
+    t: np.ndarray
+    state: dict[str, np.ndarray]
+    coil_t: np.ndarray
+    coil_f: np.ndarray
+    impacts: dict[str, np.ndarray] | None
+    sim_params: dict[str, Any]
+    topics: dict[str, str]             #: topic -> type of every topic seen
+    counts: dict[str, int]
+    wall_duration: float               #: log time span of all messages [s]
+    truncated: str | None              #: why reading stopped early (None: complete)
+    messages: dict[str, list] = field(default_factory=dict)  #: (log_ns, msg) of extra topics
+    paths: list[Path] = field(default_factory=list)          #: files read (split runs: several)
+    #: (t, x_r, v_r) of ``force_change`` events, when the recording has them
+    edge_states: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    notes: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------ parameters of the run
+_PV_FIELD = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+             5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+             8: 'double_array_value', 9: 'string_array_value'}
+
+
+def _param_value(value: Any) -> Any:
+    name = _PV_FIELD.get(int(value.type))
+    if name is None:
+        return None
+    v = getattr(value, name)
+    return list(v) if name.endswith('array_value') else v
+
+
+def params_from_events(events: Iterable[Any], node: str = SIMULATOR_NODE) -> dict[str, Any]:
+    """Flat parameters of ``node`` from rcl_interfaces/ParameterEvent messages (last value wins)."""
+    flat: dict[str, Any] = {}
+    for ev in events:
+        name = str(ev.node).rstrip('/')
+        if name.rsplit('/', 1)[-1] != node:
+            continue
+        for p in list(ev.new_parameters) + list(ev.changed_parameters):
+            v = _param_value(p.value)
+            if v is not None:
+                flat[p.name] = v
+        for p in ev.deleted_parameters:
+            flat.pop(p.name, None)
+    return flat
+
+
+def params_for(rec: Recording, config: str | os.PathLike | None,
+               overrides: Mapping[str, Any] | None = None) -> tuple[CapsuleParams, str]:
+    """Capsule parameters of the run and where they came from: the simulator's (recorded),
+    else the parameters file ``config`` (default ``config/default.yaml``) with ``overrides``."""
+    from ..config import load_capsule_params
+
+    flat = rec.sim_params
+    if flat and all(k in flat for k in _PARAMS_NEEDED):
+        try:
+            return CapsuleParams.from_flat(flat), f'the recording ({PARAM_EVENTS_TOPIC})'
+        except ParameterError as exc:
+            warnings.warn(f'recorded simulator parameters unusable ({exc}); using the file')
+    params = load_capsule_params(config, dict(overrides or {}))
+    return params, f'{config or "config/default.yaml"}'
+
+
+# ------------------------------------------------------------------ reading
+def _stamp(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _norm(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
+                   extra_topics: Iterable[str] = ()) -> Recording:
+    """Read the analysis topics (and ``extra_topics``, kept as decoded messages).
+
+    ``path``: one file, or the files of one split run in order (``run_0.mcap``,
+    ``run_1.mcap`` ...).  Raises :class:`capsule_ros.bag.NotMcapError` (not MCAP,
+    empty) or :class:`~capsule_ros.analysis.motion.AnalysisError` (no
+    ``capsule/state`` or it lacks quantities).  A truncated file is read as far as
+    it goes (``truncated`` says where it stopped).  When the simulator was reset
+    (its stamps go back), only the run after the last reset is kept (``notes`` says so).
+    """
+    from ..bag.reader import TruncatedBagWarning, read_messages, summary
+
+    paths = [Path(path)] if isinstance(path, (str, os.PathLike)) else [Path(x) for x in path]
+    if not paths:
+        raise FileNotFoundError('no recording given')
+    for p in paths:
+        if not p.exists():
+            raise FileNotFoundError(f'{p} does not exist')
+        if p.is_dir():
+            raise IsADirectoryError(f'{p} is a directory, not an MCAP file')
+    extra = {_norm(x) for x in extra_topics}
+    st_t: list[int] = []
+    st_log: list[int] = []
+    rows: list[Sequence[float]] = []
+    names: tuple[str, ...] | None = None
+    coil: list[tuple[int, int, float]] = []          # (log, stamp, F_e)
+    impacts: list[tuple[int, str, float]] = []       # (log, name, t)
+    edges: list[tuple[int, float, float, float]] = []  # force_change events: (log, t, x_r, v_r)
+    events: list[Any] = []
+    extras: dict[str, list] = {x: [] for x in extra}
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    log_lo = log_hi = None
+    truncated = []
+    renamed = False
+    wanted = [STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC, *extra]
+    for p in paths:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            info = summary(p)   # cheap next to decoding: types, counts, times of every topic
+        for name, ts in info.topics.items():
+            topics.setdefault(name, ts.type)
+            if ts.message_count:
+                counts[name] = counts.get(name, 0) + ts.message_count
+        if info.start_ns is not None:
+            log_lo = info.start_ns if log_lo is None else min(log_lo, info.start_ns)
+            log_hi = info.end_ns if log_hi is None else max(log_hi, info.end_ns)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
+            for topic, log_ns, msg in read_messages(p, topics=wanted):
+                if topic in extras:
+                    extras[topic].append((log_ns, msg))
+                if isinstance(msg, (bytes, bytearray)):
+                    continue
+                if topic == STATE_TOPIC:
+                    n = tuple(msg.name)
+                    if names is None:
+                        names = n
+                    elif n != names:
+                        renamed = True
+                        continue
+                    st_t.append(_stamp(msg.header))
+                    st_log.append(log_ns)
+                    rows.append(msg.position)
+                elif topic == COIL_TOPIC:
+                    coil.append((log_ns, _stamp(msg.header), float(msg.wrench.force.x)))
+                elif topic == IMPACTS_TOPIC:
+                    for status in msg.status:
+                        vals = {kv.key: kv.value for kv in status.values}
+                        try:
+                            te = float(vals['t'])
+                        except (KeyError, ValueError):
+                            te = _stamp(msg.header) * 1e-9
+                        impacts.append((log_ns, status.name, te))
+                        if status.name == FORCE_CHANGE:
+                            try:
+                                edges.append((log_ns, te, float(vals['x_r']), float(vals['v_r'])))
+                            except (KeyError, ValueError):
+                                pass
+                elif topic == PARAM_EVENTS_TOPIC:
+                    events.append(msg)
+        for w in caught:
+            if issubclass(w.category, TruncatedBagWarning):
+                truncated.append(str(w.message))
+            elif 'cannot decode' not in str(w.message):
+                warnings.warn(w.message, w.category)
+    where = paths[0] if len(paths) == 1 else f'{paths[0]} (+{len(paths) - 1} split files)'
+    if names is None:
+        seen = ', '.join(sorted(counts)) or 'none'
+        raise AnalysisError(f'{where}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
+                            f'{SIMULATOR_NODE}) to analyse; topics with messages: {seen}')
+    missing = [k for k in REQUIRED_STATE if k not in names]
+    if missing:
+        raise AnalysisError(f'{where}: {STATE_TOPIC} lacks the quantities '
+                            f'{", ".join(missing)} (it names {", ".join(names)})')
+    width = len(names)
+    keep = [i for i, r in enumerate(rows) if len(r) == width]
+    t = np.asarray([st_t[i] for i in keep], dtype=np.int64)
+    logs = np.asarray([st_log[i] for i in keep], dtype=np.int64)
+    arr = np.array([rows[i] for i in keep], dtype=float).reshape(-1, width)
+    notes = []
+    back = np.flatnonzero(np.diff(t) < 0) + 1 if t.size > 1 else np.empty(0, dtype=int)
+    since_log = None
+    if back.size:
+        r = int(back[-1])
+        since_log = int(logs[r - 1])
+        notes.append(f'the simulation time went back {back.size} time(s) (reset); analysed the '
+                     f'run after the last one ({t.size - r} of {t.size} samples)')
+        t, arr = t[r:], arr[r:]
+    order = np.argsort(t, kind='stable')
+    t, arr = t[order], arr[order]
+    coil_kept = [c for c in coil if since_log is None or c[0] > since_log]
+    imp: dict[str, list[float]] = {}
+    for log_ns, name, te in impacts:
+        if since_log is None or log_ns > since_log:
+            imp.setdefault(name, []).append(te)
+    edge_states = np.array([e[1:] for e in edges if since_log is None or e[0] > since_log],
+                           dtype=float).reshape(-1, 3)
+    rec = Recording(
+        path=paths[0], t=t * 1e-9, edge_states=edge_states,
+        state={n: arr[:, i] for i, n in enumerate(names)},
+        coil_t=np.asarray([c[1] for c in coil_kept], dtype=np.int64) * 1e-9,
+        coil_f=np.asarray([c[2] for c in coil_kept], dtype=float),
+        impacts={k: np.asarray(v) for k, v in imp.items()} if IMPACTS_TOPIC in topics else None,
+        sim_params=params_from_events(events), topics=topics, counts=counts,
+        wall_duration=((log_hi - log_lo) * 1e-9) if log_lo is not None else 0.0,
+        truncated='; '.join(truncated) or None, messages=extras, paths=paths, notes=notes)
+    if renamed:
+        warnings.warn(f'{where}: {STATE_TOPIC} changed its list of names; later messages ignored')
+    return rec
+
+
+def analyze_recording(rec: Recording, params: CapsuleParams, *, steady_periods: int = 20,
+                      rtol: float = 1e-3) -> Summary:
+    """:func:`~capsule_ros.analysis.motion.analyze_series` of a recording with these parameters."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        return analyze_series(rec.t, rec.state, L=params.L, R=params.R, folds=params.folds,
+                              coil_t=rec.coil_t, coil_f=rec.coil_f,
+                              impacts=rec.impacts, steady_periods=steady_periods, rtol=rtol,
+                              edge_states=rec.edge_states)
