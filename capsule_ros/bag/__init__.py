@@ -5,6 +5,17 @@ Reading needs neither rclpy nor the message packages::
     from capsule_ros.bag import read_messages, summary
     for topic, t_ns, msg in read_messages('run.mcap', topics=['/capsule/pose']):
         ...
+
+A recording whose writer died (SIGKILL, power loss, a full disk) has no summary and
+footer: this reader reads it as far as it is readable (:class:`TruncatedBagWarning`),
+but rosbags ("File end magic is invalid") and ``ros2 bag`` refuse it until
+:func:`recover` has made a complete copy::
+
+    from capsule_ros.bag import recover
+    recover('killed.mcap', 'killed-recovered.mcap')   # messages copied; never overwrites
+
+QoS: :func:`qos_for_offers` is the QoS rule of an endpoint matching recorded or live
+publishers' offers (the recorder's subscriptions, the replay's publishers).
 """
 from .reader import (BagMessage, BagSummary, NotMcapError, RawBagMessage, TopicSummary,
                      TruncatedBagWarning, read_messages, read_raw_messages, recover, summary)

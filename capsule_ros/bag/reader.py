@@ -6,7 +6,8 @@ sequentially (records in file order; the recorder writes them in receive
 order), so a file cut short by a crash is read as far as it is readable: the
 iteration stops at the first incomplete or corrupt record and a
 :class:`TruncatedBagWarning` says where.  A file that is not MCAP raises
-:class:`NotMcapError` before anything is yielded.
+:class:`NotMcapError` before anything is yielded.  :func:`recover` copies the readable
+part of such a file into a complete one that other tools (rosbags, ``ros2 bag``) open.
 """
 from __future__ import annotations
 
