@@ -616,6 +616,7 @@ def test_split_run_is_analysed_as_one(run_bag, tmp_path):
         r = cli(str(arg))
         assert r.returncode == 0, r.stderr
         assert '1 more split file' in r.stdout and 'P-2-2-1' in r.stdout
+        assert '1 more split file' in report.recording_report(arg)   # the launcher's summary
     (d / 'other.mcap').write_bytes((d / 'run_0.mcap').read_bytes())
     _refused(cli(str(d)), 'not the split files of one run')
 

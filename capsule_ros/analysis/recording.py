@@ -27,7 +27,7 @@ from ..model.params import CapsuleParams, ParameterError
 from ..sim.contract import COIL_FORCE, IMPACTS, SIMULATOR_NODE, STATE
 from .motion import REQUIRED_STATE, AnalysisError, Summary, analyze_series
 
-__all__ = ['Recording', 'load_recording', 'params_from_events', 'params_for',
+__all__ = ['Recording', 'recording_files', 'load_recording', 'params_from_events', 'params_for',
            'analyze_recording', 'STATE_TOPIC', 'COIL_TOPIC', 'IMPACTS_TOPIC',
            'PARAM_EVENTS_TOPIC', 'FORCE_CHANGE']
 
@@ -117,6 +117,37 @@ def _stamp(header: Any) -> int:
 
 def _norm(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
+
+
+def recording_files(path: str | os.PathLike) -> list[Path]:
+    """The files of the recording ``path``: the file; the ``.mcap`` of a directory (one file or
+    the files of one split run); or, when ``path`` does not exist, its split files
+    ``<stem>_<n>.mcap``.  Raises ``FileNotFoundError`` or ``ValueError`` (a directory that is
+    not one recording)."""
+    import re
+
+    from ..bag.writer import split_paths
+
+    p = Path(path)
+    if p.is_dir():
+        found = sorted(p.glob('*.mcap'))
+        if len(found) == 1:
+            return found
+        stems = {re.sub(r'_\d+\.mcap$', '', f.name) for f in found}
+        if len(found) > 1 and len(stems) == 1:
+            split = split_paths(p / (stems.pop() + '.mcap'))
+            if len(split) == len(found):
+                return split
+        if not found:
+            raise ValueError(f'{p} is a directory without .mcap files')
+        raise ValueError(f'{p} is a directory with {len(found)} .mcap files that are not the '
+                         'split files of one run; name the file')
+    if p.exists():
+        return [p]
+    split = split_paths(p)
+    if split:
+        return split
+    raise FileNotFoundError(f'{p} does not exist')
 
 
 def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],

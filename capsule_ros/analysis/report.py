@@ -11,7 +11,7 @@ from typing import Sequence
 
 from ..sim.contract import COIL_FORCE, IMPACTS, STATE
 from .motion import Summary
-from .recording import Recording, analyze_recording, load_recording, params_for
+from .recording import Recording, analyze_recording, load_recording, params_for, recording_files
 
 __all__ = ['format_summary', 'recording_report']
 
@@ -79,20 +79,21 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
     return '\n'.join(lines)
 
 
-def recording_report(path: str | os.PathLike | Sequence[str | os.PathLike],
-                     config: str | os.PathLike | None = None, overrides: Sequence[str] = (), *,
-                     steady_periods: int = 20, rtol: float = 1e-3, per_topic: bool = True) -> str:
-    """The report of the recording at ``path`` (one file or the files of a split run).
+def recording_report(path: str | os.PathLike, config: str | os.PathLike | None = None,
+                     overrides: Sequence[str] = (), *, steady_periods: int = 20,
+                     rtol: float = 1e-3, per_topic: bool = True) -> str:
+    """The report of the recording at ``path`` (a file, a split run's ``run.mcap`` for
+    ``run_0.mcap`` ..., or their directory: :func:`~capsule_ros.analysis.recording.recording_files`).
 
     Parameters from the recording, else from ``config`` with ``overrides``
     (``--set`` strings such as ``'folds.height=[0.002]'``).  Raises
-    ``FileNotFoundError``, ``IsADirectoryError``, :class:`capsule_ros.bag.NotMcapError`
-    or :class:`~capsule_ros.analysis.motion.AnalysisError` (all but the directory
-    are ``ValueError`` or ``FileNotFoundError``) for a recording it cannot read.
+    ``FileNotFoundError`` or a ``ValueError`` (:class:`capsule_ros.bag.NotMcapError`,
+    :class:`~capsule_ros.analysis.motion.AnalysisError`, a directory that is not one
+    recording, a bad parameters file) for a recording it cannot read.
     """
     from ..config import parse_overrides
 
-    rec = load_recording(path)
+    rec = load_recording(recording_files(path))
     params, source = params_for(rec, config, parse_overrides(list(overrides)))
     summary = analyze_recording(rec, params, steady_periods=steady_periods, rtol=rtol)
     return format_summary(summary, rec, source, per_topic=per_topic)

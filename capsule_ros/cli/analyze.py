@@ -7,7 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-__all__ = ['register', 'cmd_analyze', 'resolve_bag']
+__all__ = ['register', 'cmd_analyze']
 
 
 def _positive_int(text: str) -> int:
@@ -58,39 +58,10 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_analyze)
 
 
-def resolve_bag(path: str | Path) -> list[Path]:
-    """The files to read: ``path``; the ``.mcap`` of a directory (one file or the files of one
-    split run); or, when ``path`` does not exist, its split files ``<stem>_<n>.mcap``."""
-    import re
-
-    from ..bag.writer import split_paths
-
-    p = Path(path)
-    if p.is_dir():
-        found = sorted(p.glob('*.mcap'))
-        if len(found) == 1:
-            return found
-        stems = {re.sub(r'_\d+\.mcap$', '', f.name) for f in found}
-        if len(found) > 1 and len(stems) == 1:
-            split = split_paths(p / (stems.pop() + '.mcap'))
-            if len(split) == len(found):
-                return split
-        if not found:
-            raise ValueError(f'{p} is a directory without .mcap files')
-        raise ValueError(f'{p} is a directory with {len(found)} .mcap files that are not the '
-                         'split files of one run; name the file')
-    if p.exists():
-        return [p]
-    split = split_paths(p)
-    if split:
-        return split
-    raise FileNotFoundError(f'{p} does not exist')
-
-
 def cmd_analyze(args) -> int:
     from ..analysis.export import write_topic_csv
     from ..analysis.motion import AnalysisError
-    from ..analysis.recording import analyze_recording, load_recording, params_for
+    from ..analysis.recording import analyze_recording, load_recording, params_for, recording_files
     from ..analysis.report import format_summary
 
     topics = ['/' + t.strip().lstrip('/') for t in args.csv_topics.split(',') if t.strip()]
@@ -101,7 +72,7 @@ def cmd_analyze(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         try:
-            bags = resolve_bag(args.bag)
+            bags = recording_files(args.bag)
             bag = bags[0]
             rec = load_recording(bags, extra_topics=topics)
             missing = [t for t in topics if not rec.messages.get(t)]
