@@ -88,10 +88,24 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
         if not sep or not name:
             raise ParameterError(f'--set expects NAME=VALUE, got {item!r}')
         try:
-            out[name.strip()] = yaml.safe_load(text)
+            value = yaml.safe_load(text)
         except yaml.YAMLError:
             raise ParameterError(f'--set {name}: cannot read value {text!r}') from None
+        out[name.strip()] = _number_text(value)
     return out
+
+
+def _number_text(value: Any) -> Any:
+    """YAML 1.1 reads ``1e-308`` (no dot) as a string: a string that is a float literal is the
+    number it spells (also inside lists); anything else is left as it is."""
+    if isinstance(value, list):
+        return [_number_text(v) for v in value]
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def load_capsule_params(path: str | os.PathLike | None = None,

@@ -165,46 +165,9 @@ def run(args: argparse.Namespace) -> int:
 
 def summarize(path: str | os.PathLike, config: str | os.PathLike | None = None,
               overrides: Sequence[str] = ()) -> str:
-    """Duration, distance, mean speed, fold crossing and message counts of a recording."""
-    import numpy as np
-
-    from .bag import read_messages, summary
-    from .config import load_capsule_params, parse_overrides
-    params = load_capsule_params(config, parse_overrides(list(overrides)))
-    t, x_c = [], []
-    names: list[str] | None = None
-    for topic, _, msg in read_messages(path, topics=['/capsule/state']):
-        if names is None:
-            names = list(msg.name)
-        t.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-        x_c.append(msg.position[names.index('x_c')])
-    lines = [f'recording {path}']
-    if not t:
-        return '\n'.join(lines + ['  no /capsule/state messages'])
-    t_arr, x = np.asarray(t), np.asarray(x_c)
-    dur = t_arr[-1] - t_arr[0]
-    dist = x[-1] - x[0]
-    lines.append(f'  sim time {t_arr[0]:.3f} .. {t_arr[-1]:.3f} s ({dur:.3f} s), {len(t)} states')
-    lines.append(f'  x_c {x[0] * 1e3:.3f} -> {x[-1] * 1e3:.3f} mm: distance {dist * 1e3:.3f} mm, '
-                 f'mean speed {dist / dur * 1e3 if dur > 0 else 0.0:.3f} mm/s')
-    for k, f in enumerate(params.folds):
-        head = np.flatnonzero(x >= f.x_b)
-        clear = f.x_b + f.w + params.L + params.R   # tail sphere beyond the fold
-        tail = np.flatnonzero(x >= clear)
-        if len(tail):
-            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: CROSSED; head centre over x_b at '
-                         f't = {t_arr[head[0]]:.3f} s, tail clear of the fold (x_c >= {clear * 1e3:.3f} mm) '
-                         f'at t = {t_arr[tail[0]]:.3f} s')
-        elif len(head):
-            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: head over x_b at t = {t_arr[head[0]]:.3f} s, '
-                         'tail not clear')
-        else:
-            lines.append(f'  fold {k} at x_b = {f.x_b * 1e3:.3f} mm: NOT crossed (max x_c {x.max() * 1e3:.3f} mm)')
-    s = summary(path)
-    lines.append('  messages per topic:')
-    for name, info in sorted(s.topics.items()):
-        lines.append(f'    {name:32s} {info.message_count:8d}  {info.type}')
-    return '\n'.join(lines)
+    """The ``capsule-ros analyze`` report of the recording, with the messages per topic."""
+    from .analysis.report import recording_report
+    return recording_report(path, config, overrides)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

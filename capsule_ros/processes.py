@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from .paths import ament_prefix_path
+
 __all__ = ['child_env', 'fresh_domain_id', 'pick_domain_id', 'param_text', 'param_args',
            'node_command', 'NodeProcess']
 
@@ -67,7 +69,7 @@ def child_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[st
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env.pop('ROS_LOCALHOST_ONLY', None)   # deprecated; conflicts with the discovery range
     env['PYTHONUNBUFFERED'] = '1'
-    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env['AMENT_PREFIX_PATH'] = ament_prefix_path()
     if extra:
         env.update(extra)
     return env

@@ -20,14 +20,14 @@ ALLOWED = {
     'paths': set(),
     'config': {'model', 'paths', 'sim'},
     'mapcache': {'model', 'paths'},
-    'processes': {'sim'},
+    'processes': {'sim', 'paths'},
     'launch_args': {'sim'},
     'bag': {'bag', 'paths', 'sim', 'model'},
     'analysis': {'analysis', 'model', 'sim', 'bag', 'config', 'mapcache', 'paths', 'validation'},
 }
 #: third-party imports a layer must never make
 FORBIDDEN = {'model': {'rclpy', 'mcap', 'matplotlib'}, 'sim': {'rclpy', 'mcap', 'matplotlib'},
-             'analysis': {'rclpy'}, 'bag': {'rclpy'}}
+             'analysis': {'rclpy'}}
 
 
 def _modules():

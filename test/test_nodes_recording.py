@@ -43,7 +43,7 @@ def test_launcher_recording_has_every_published_message(tmp_path):
     logs = ''.join(p.read_text() for p in sorted((tmp_path / 'logs').glob('*.log')))
     assert proc.returncode == 0, proc.stdout + proc.stderr + logs
     assert f'ROS_DOMAIN_ID={DOMAIN_ID}' in proc.stdout
-    assert 'CROSSED' in proc.stdout, proc.stdout
+    assert 'crossed (tail past' in proc.stdout, proc.stdout
     published = int(re.search(r'published (\d+) ticks', logs).group(1))
     assert published == len(TICKS)
 
