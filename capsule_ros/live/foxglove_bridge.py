@@ -90,8 +90,14 @@ def check_host(host: str | None, explicit: bool = False) -> tuple[str, bool]:
 
 
 def check_topics(names: Iterable[str] | None) -> list[str]:
-    """Topic names (items may be comma-separated lists), each a valid ROS topic name."""
+    """Fully qualified topic names; items may be comma-separated lists; relative names from /.
+
+    Each name must be a valid ROS topic name also once expanded (``~`` is the
+    bridge node's namespace), so ``a//b`` is refused as rcl would.
+    """
     from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
     from rclpy.validate_topic_name import validate_topic_name
 
     out: list[str] = []
@@ -102,10 +108,13 @@ def check_topics(names: Iterable[str] | None) -> list[str]:
                 continue
             try:
                 validate_topic_name(name)
-            except InvalidTopicNameException as exc:
+                full = expand_topic_name(name, NODE_NAME, '/')
+                validate_full_topic_name(full)
+            except (InvalidTopicNameException, ValueError) as exc:
                 why = str(exc).splitlines()[0].rstrip(': ')
+                why = why.split(', at /')[0].replace('Invalid topic name: ', '')
                 raise BridgeError(f'--topics: invalid topic name {name!r} ({why})') from None
-            out.append(name)
+            out.append(full)
     return out
 
 
