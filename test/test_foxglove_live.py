@@ -157,6 +157,17 @@ def bridge(tmp_path):
             proc.stop()
 
 
+def wait_advertised(proc: NodeProcess, *topics: str) -> None:
+    """Until the bridge has created the channels (its log says so).
+
+    A client that subscribes at the very instant a channel is advertised can be
+    told "Unknown channel ID" by foxglove-sdk 0.30 (the advertisement goes out
+    before the server's own bookkeeping is done); the Foxglove app is not that
+    fast, a scripted client is."""
+    wait_until(lambda: all(f': advertised {t} [' in proc.output() for t in topics), 30.0,
+               f'the bridge to log the advertisement of {topics}')
+
+
 def stamp_of(msg: Any) -> int:
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
@@ -197,6 +208,7 @@ def test_live_view_of_the_nodes(launch, bridge, clients, probe):
     assert pubs <= {'/rosout', '/parameter_events'}, pubs
     assert '/' + C.STATE not in subs
 
+    wait_advertised(proc, '/' + C.POSE, '/' + C.STATE)
     pose_sub, state_sub = client.subscribe('/' + C.POSE), client.subscribe('/' + C.STATE)
     n, target = 300, 300
     while True:   # until enough ticks of both topics overlap (the two subscriptions start apart)
@@ -252,7 +264,7 @@ def test_late_latched_vanishing_and_filtered_topics(bridge, clients, probe):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
-    _, url = bridge()
+    proc, url = bridge()
     only, only_url = bridge('--topics', 'foxglove_test/late,foxglove_test/absent')
     a = clients(url)
     late, latched = '/foxglove_test/late', '/foxglove_test/latched'
@@ -264,6 +276,7 @@ def test_late_latched_vanishing_and_filtered_topics(bridge, clients, probe):
     assert a.topics()[late]['schemaName'] == 'std_msgs/msg/String'
     ids = {a.topics()[late]['id'], a.topics()[latched]['id']}
 
+    wait_advertised(proc, late, latched)
     sub_late, sub_latched = a.subscribe(late), a.subscribe(latched)
     probe.publish_until_matched(pub, String(data='hello foxglove'))
     a.pump(lambda: a.frames[sub_late] and a.frames[sub_latched], 60.0, 'both messages')

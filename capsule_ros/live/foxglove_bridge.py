@@ -48,6 +48,8 @@ __all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'NODE_NAME', 'MESSAGE_ENCODING', 'Bri
 MESSAGE_ENCODING = 'cdr'
 #: messages of a transient-local topic kept to be sent again to a client that subscribes later
 LATCHED_CACHE = 32
+#: seconds after a client's subscription at which the latched messages are sent again
+LATCHED_RESEND_DELAY = 0.05
 
 
 class BridgeError(ValueError):
@@ -204,6 +206,7 @@ class FoxgloveBridge(Node):
         self._topics: dict[str, _Topic] = {}
         self._failed: dict[tuple[str, str], str] = {}   # (topic, type) -> why not bridged
         self._watched: tuple[_Topic, ...] = ()
+        self._resend: dict[int, float] = {}   # channel id -> when to resend its latched messages
         self._stop = threading.Event()
         self._next_discovery = 0.0
         self.forwarded = 0
@@ -244,15 +247,18 @@ class FoxgloveBridge(Node):
         now = time.monotonic()
         if now >= self._next_discovery:
             self._discover()
-            self._follow_clients()
+            self._follow_clients(now)
             self._next_discovery = now + self._discovery_period
         elif self._events.changed.is_set():
             self._events.changed.clear()
-            self._follow_clients()
+            self._follow_clients(now)
+        if self._resend:
+            self._resend_latched(now)
         if self._watched:
             self.forwarded += self._poll()
             return self._poll_period
-        return max(self._next_discovery - time.monotonic(), 0.0)
+        wake = min([self._next_discovery, *self._resend.values()])
+        return max(wake - time.monotonic(), 0.0)
 
     def stop(self) -> None:
         """Make :meth:`spin` return (from any thread)."""
@@ -311,26 +317,43 @@ class FoxgloveBridge(Node):
         self._info(f'unadvertised {name} ({why})')
 
     # -- clients -----------------------------------------------------------------------
-    def _follow_clients(self) -> None:
+    def _follow_clients(self, now: float) -> None:
         """ROS subscriptions for exactly the channels a client subscribes to."""
-        again: set[int] = set()
         subscribed = self._events.subscribed
-        while subscribed:
-            again.add(subscribed.popleft())
+        while subscribed:   # a client subscribed: a latched topic's messages go out again
+            self._resend.setdefault(subscribed.popleft(), now + LATCHED_RESEND_DELAY)
         changed = False
         for topic in list(self._topics.values()):
             wanted = topic.channel.has_sinks()
             if wanted and topic.subscription is None:
-                changed |= self._subscribe(topic)
+                if self._subscribe(topic):
+                    changed = True
+                    self._resend.pop(topic.channel.id(), None)   # DDS delivers the history
             elif not wanted and topic.subscription is not None:
                 self._unsubscribe(topic)
                 changed = True
-            elif wanted and topic.cache and topic.channel.id() in again:
-                log = topic.channel.base.log
-                for data, log_time in tuple(topic.cache):
-                    log(data, log_time)
         if changed:
             self._update_watched()
+
+    def _resend_latched(self, now: float) -> None:
+        """The cached messages of latched topics that a client subscribed to (when due).
+
+        Not at once: the SDK calls ``on_subscribe`` before the new client's sink is
+        registered, a message logged right then would miss it (foxglove-sdk PR #533).
+        The clients already subscribed get the messages twice (harmless for latched
+        state such as markers).
+        """
+        by_id = {t.channel.id(): t for t in self._watched if t.cache}
+        for channel_id, due in list(self._resend.items()):
+            if due > now:
+                continue
+            del self._resend[channel_id]
+            topic = by_id.get(channel_id)
+            if topic is None:
+                continue  # not latched, or its subscription is new: DDS delivers the history
+            log = topic.channel.base.log
+            for data, log_time in tuple(topic.cache):
+                log(data, log_time)
 
     def _subscribe(self, topic: _Topic) -> bool:
         infos = [i for i in self.get_publishers_info_by_topic(topic.name)
