@@ -324,7 +324,8 @@ def test_bad_input_is_refused_with_one_line(args, word):
     assert out.returncode == 2, out
     assert out.stdout == '' and 'Traceback' not in out.stderr
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith('capsule-ros foxglove: error:') and word in lines[0], out.stderr
+    assert len(lines) == 1, out.stderr
+    assert lines[0].startswith('capsule-ros foxglove: error:') and word in lines[0], out.stderr
 
 
 def test_port_in_use_is_refused():
