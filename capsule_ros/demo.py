@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     from .config import default_config_path, load_capsule_params
     from .launch_args import write_overrides
     from .processes import NodeProcess, child_env, node_command, pick_domain_id
-    from .sim.contract import COIL_DRIVER_NODE, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE
+    from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
     config = Path(args.config).resolve() if args.config else default_config_path().with_name('two_folds.yaml')
     if not config.is_file():

@@ -12,6 +12,7 @@ COIL_DRIVER_NODE = 'coil_driver'
 RECORDER_NODE = 'capsule_recorder'
 REPLAY_NODE = 'capsule_replay'
 FOLD_CLIMBER_NODE = 'fold_climber'
+FOXGLOVE_BRIDGE_NODE = 'capsule_foxglove_bridge'   #: capsule-ros foxglove
 
 #: executable name -> node name (``ros2 run capsule_ros <executable>``)
 EXECUTABLES = {
