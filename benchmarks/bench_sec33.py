@@ -27,8 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from capsule_ros.analysis.sweep import (ContinuationSettings, continuation,  # noqa: E402
-                                        critical_force_tasks, pd_grid, run_sweep)
+from capsule_ros.analysis.continuation import ContinuationSettings, continuation, pd_grid  # noqa: E402
+from capsule_ros.analysis.tasks import critical_force_tasks, run_sweep  # noqa: E402
 from capsule_ros.model.params import CapsuleParams, Fold  # noqa: E402
 
 

@@ -27,8 +27,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from capsule_ros.analysis.sweep import (ContinuationSettings, Task, critical_force_task,  # noqa: E402
-                                        run_sweep, vary_params)
+from capsule_ros.analysis.continuation import ContinuationSettings  # noqa: E402
+from capsule_ros.analysis.tasks import Task, critical_force_task, run_sweep, vary_params  # noqa: E402
 from capsule_ros.config import load_capsule_params  # noqa: E402
 
 FREQUENCIES = (10.0, 15.0, 20.0, 25.0, 30.0, 40.0)

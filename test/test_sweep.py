@@ -1,5 +1,7 @@
-"""Forward continuation, critical force and sweeps (capsule_ros.analysis.sweep), and the
-``bifurcation`` / ``critical-force`` subcommands, with the real dynamics."""
+"""Forward continuation and critical force (capsule_ros.analysis.continuation), the dense
+series (analysis.portraits), sweep tasks (analysis.tasks), the crossing rule
+(model.folds), and the ``bifurcation`` / ``critical-force`` subcommands, with the real
+dynamics."""
 import csv
 import math
 import os
@@ -9,10 +11,12 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from capsule_ros.analysis.sweep import (ContinuationSettings, Task, continuation, critical_force,
-                                        critical_force_task, critical_force_tasks,
-                                        crossed_position, pd_grid, run_sweep, studied_fold,
-                                        vary_params)
+from capsule_ros.analysis.continuation import (ContinuationSettings, continuation,
+                                               critical_force, pd_grid)
+from capsule_ros.analysis.portraits import crossing_series, steady_series
+from capsule_ros.analysis.tasks import (Task, critical_force_task, critical_force_tasks,
+                                        run_sweep, vary_params)
+from capsule_ros.model.folds import crossed_position, fold_crossed, folds_crossed, next_fold
 from capsule_ros.model.params import CapsuleParams, Fold, ParameterError
 
 
@@ -48,15 +52,35 @@ def test_pd_grid_is_computed_from_the_index():
 
 def test_crossing_position_is_tail_tip_past_the_far_edge():
     p = fold_params()
-    f = studied_fold(p, 0.0)
+    f = next_fold(p, 0.0)
     x = crossed_position(p, f)
     # the tail tip x_c - L - R sits exactly at x_b + w there
     assert x - p.L - p.R == pytest.approx(f.x_b + f.w)
+    assert not fold_crossed(p, f, x) and fold_crossed(p, f, x + 1e-9)   # strictly past
     two = CapsuleParams(folds=(Fold(12.66e-3, 1e-3, 1e-3), Fold(62.66e-3, 2e-3, 1e-3)))
-    assert studied_fold(two, 0.0).x_b == 12.66e-3
-    assert studied_fold(two, 40e-3).x_b == 62.66e-3   # first fold behind the tail is skipped
+    assert next_fold(two, 0.0).x_b == 12.66e-3
+    assert next_fold(two, 40e-3).x_b == 62.66e-3   # first fold behind the tail is skipped
+    assert folds_crossed(two, 40e-3) == (two.folds[0],) and folds_crossed(two, 0.0) == ()
+    assert folds_crossed(two, 1.0) == two.folds
     with pytest.raises(ParameterError):
-        studied_fold(p, 1.0)
+        next_fold(p, 1.0)
+
+
+def test_crossed_capsule_no_longer_touches_the_fold():
+    """Independent check of the rule with the contact model (eqs. 1-26): just past the
+    crossing position the fold adds nothing to the flat-tissue wrench, at any pitch and
+    penetration; with the tail-sphere centre over the fold's far edge it does."""
+    from capsule_ros.model.contact import ContactModel
+    p = fold_params(h=1.67e-3)
+    flat = ContactModel(fold_params(h=0.0))   # a fold of height 0 is flat tissue
+    fold = ContactModel(p)
+    x = crossed_position(p, p.folds[0])
+    for gamma in (0.0, 0.1, -0.1):
+        for delta in (1e-4, 1e-3):
+            after = fold.wrench(x + 1e-6, delta, gamma)
+            assert after == pytest.approx(flat.wrench(x + 1e-6, delta, gamma), abs=1e-12)
+    over = fold.wrench(x - p.R, 1e-4, 0.0)[0] - flat.wrench(x - p.R, 1e-4, 0.0)[0]
+    assert abs(over) > 1e-2        # tens of mN: the tail still pushes on the fold
 
 
 def test_vary_params_changes_only_the_studied_fold():
@@ -152,7 +176,6 @@ def test_continuation_is_forward_and_stops_at_the_crossing():
     assert before and not any(s.crossed for s in before)
     assert cont.before_crossing is before[-1]
     # the crossing run, densely sampled from the state the continuation handed over to it
-    from capsule_ros.analysis.sweep import crossing_series
     over = crossing_series(p, before[-1], cont.critical, st)
     assert over['t'][0] == before[-1].end_state.t and math.isfinite(over['crossed_at'])
     assert over['x_c'][-1] > crossed_position(p, p.folds[0])
@@ -242,7 +265,6 @@ def test_critical_force_command_refuses_unknown_names(tmp_path, capsys):
 
 def test_steady_series_continues_the_recorded_motion(tmp_path):
     from capsule_ros.analysis.sec33_plots import plot_portraits
-    from capsule_ros.analysis.sweep import steady_series
     p = fold_params()
     st = ContinuationSettings()
     cont = continuation(p, [6e-3], st)

@@ -1,5 +1,5 @@
 """Figures of Sec. 3.3: bifurcation diagrams (Figs. 9-10, 11b-e ...) and critical boundaries
-(Figs. 8a, 11a, 12a, 13a).  matplotlib with the Agg backend, no display needed."""
+(Figs. 8a, 11a, 12a, 13a) and maps of the critical force over two parameters.  matplotlib with the Agg backend, no display needed."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,10 +9,10 @@ import numpy as np
 
 from .classify import FAMILY_COLOURS, family_of_label, paper_label
 from .figures import pyplot, save
-from .sweep import Continuation
+from .continuation import Continuation
 
-__all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_portraits', 'plot_crossing',
-           'axis_unit']
+__all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_critical_map', 'plot_portraits',
+           'plot_crossing', 'axis_unit']
 
 #: how a dotted parameter is drawn: (factor from SI, axis label)
 _UNITS = {
@@ -31,8 +31,6 @@ _FAMILY_NAMES = {'other': 'period > 2', 'none': 'no class'}
 def axis_unit(name: str) -> tuple[float, str]:
     """Factor from SI and axis label for parameter ``name``."""
     return _UNITS.get(name, (1.0, f'{name} [SI]'))
-
-
 
 
 def _label_colours(labels: Sequence[str]) -> dict[str, str]:
@@ -106,9 +104,64 @@ def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Ma
     return save(fig, path, dpi=100)
 
 
+def _edges(v: np.ndarray) -> np.ndarray:
+    """Cell edges around grid values ``v`` (midpoints; half a step beyond the ends)."""
+    if v.size == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def plot_critical_map(names: Sequence[str], xs: Sequence[float], ys: Sequence[float],
+                      results: Sequence[Mapping], path: str | Path, title: str = '') -> Path:
+    """Critical driven force over two parameters: a grey heat map (darker = more force,
+    labelled contours every 2 mN) with the class of the last motion before crossing
+    marked at each point in the colours of the 1-D boundaries (period-1 blue, period-2
+    green, irregular red, longer periods orange); not crossed: white with a black x.
+
+    ``results``: one mapping (``critical`` [N], ``label``) per point, ``xs`` slowest
+    (the order of :func:`capsule_ros.analysis.tasks.map_tasks`)."""
+    plt = pyplot()
+    fx, xlabel = axis_unit(names[0])
+    fy, ylabel = axis_unit(names[1])
+    x = np.asarray(xs, dtype=float) * fx
+    y = np.asarray(ys, dtype=float) * fy
+    z = np.array([r['critical'] for r in results], dtype=float).reshape(x.size, y.size) * 1e3
+    fam = np.array([family_of_label(r['label']) for r in results]).reshape(x.size, y.size)
+    fig, ax = plt.subplots(figsize=(7.2, 5.4))
+    finite = z[np.isfinite(z)]
+    lo, hi = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    mesh = ax.pcolormesh(_edges(x), _edges(y), np.ma.masked_invalid(z).T, cmap='Greys',
+                         vmin=lo - 0.35 * (hi - lo + 1e-9), vmax=hi, shading='flat')
+    cbar = fig.colorbar(mesh, ax=ax, pad=0.02)
+    cbar.set_label('critical driven force $P_d$ [mN]')
+    if x.size > 1 and y.size > 1 and finite.size > 3 and hi > lo:
+        levels = np.arange(np.ceil(lo / 2) * 2, hi + 1e-9, 2.0)
+        if levels.size:
+            cs = ax.contour(x, y, z.T, levels=levels, colors='k', linewidths=0.6, alpha=0.7)
+            ax.clabel(cs, fmt='%g', fontsize=7)
+    X, Y = np.meshgrid(x, y, indexing='ij')
+    ms = max(3.0, min(9.0, 60.0 / max(x.size, y.size)))
+    for f in ('period-1', 'period-2', 'other', 'irregular', 'none'):
+        sel = (fam == f) & np.isfinite(z)
+        if sel.any():
+            ax.plot(X[sel], Y[sel], 's', ms=ms, color=FAMILY_COLOURS[f], mec='k', mew=0.4,
+                    label=_FAMILY_NAMES.get(f, f), ls='none')
+    miss = ~np.isfinite(z)
+    if miss.any():
+        ax.plot(X[miss], Y[miss], 'x', ms=ms, color='k', label='not crossed / failed', ls='none')
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(0.0, -0.13), ncol=5, frameon=False,
+              title='class before crossing', title_fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return save(fig, path, dpi=100)
+
+
 def plot_portraits(items: Sequence[tuple[str, Mapping[str, np.ndarray]]], path: str | Path) -> Path:
     """Per item a row: x_c (red) and x_m (blue) against t, and the phase portrait (x_r, v_r)
-    (Figs. 9b-e); ``items`` = (title, series) with series from ``sweep.steady_series``."""
+    (Figs. 9b-e); ``items`` = (title, series) with series from ``portraits.steady_series``."""
     plt = pyplot()
     n = max(1, len(items))
     fig, axes = plt.subplots(n, 2, figsize=(9, 2.3 * n), squeeze=False)

@@ -1,12 +1,17 @@
-"""``capsule-ros bifurcation`` and ``capsule-ros critical-force`` (Sec. 3.3, Figs. 8-13)."""
+"""``capsule-ros bifurcation`` and ``capsule-ros critical-force`` (Sec. 3.3, Figs. 8-13).
+
+Both run their work as tasks (:mod:`capsule_ros.analysis.tasks`) in this process, a
+local process pool (``--jobs``) or a Dask cluster (``--scheduler tcp://HOST:PORT`` or
+``local:N``, :mod:`capsule_ros.analysis.executors`).  ``critical-force`` writes its CSV
+row by row as the points finish and can ``--resume`` (:mod:`capsule_ros.analysis.sweep_csv`).
+"""
 from __future__ import annotations
 
 import argparse
-import csv
 import math
-import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 from ..model.params import ParameterError
@@ -19,9 +24,14 @@ BIFURCATION_HEADER = ('P_d', 'label', 'period', 'front', 'rear', 'crossed', 'k',
                       'v_r', 'x_c', 'v_c')
 CRITICAL_HEADER = ('value', 'critical_P_d', 'crossed', 'label_before', 'family', 'P_d_before',
                    'n_runs', 'wall_s', 'error')
+#: columns of a 2-D map after the two varied parameters (named by them)
+MAP_COLUMNS = ('critical_P_d', 'crossed', 'label_before', 'family', 'P_d_before', 'n_runs',
+               'cpu_s', 'wall_s', 'error')
 #: the parameters of Figs. 8a, 11a, 12a, 13a first; any other scalar model parameter works too
 VARY_NAMES = ('folds.height', 'folds.half_width', 'tissue.thickness', 'tissue.young_modulus',
               'folds.position')
+#: version of the settings file beside a critical-force CSV (resume refuses another)
+SWEEP_FORMAT = 'capsule-ros critical-force 1'
 
 
 def _vary_names() -> tuple[str, ...]:
@@ -30,7 +40,7 @@ def _vary_names() -> tuple[str, ...]:
 
 
 def _add_excitation(p: argparse.ArgumentParser) -> None:
-    from ..analysis.sweep import CALIBRATED_DUTY, CALIBRATED_FREQUENCY
+    from ..analysis.continuation import CALIBRATED_DUTY, CALIBRATED_FREQUENCY
     p.add_argument('--frequency', type=positive, default=CALIBRATED_FREQUENCY, metavar='HZ',
                    help=f'excitation frequency 1/T [Hz] (default {CALIBRATED_FREQUENCY:g}, calibrated, '
                         'docs/sec33.md)')
@@ -46,29 +56,41 @@ def _add_excitation(p: argparse.ArgumentParser) -> None:
     p.add_argument('--atol', type=positive, default=1e-9, help='integrator atol (default 1e-9)')
 
 
+def _add_scheduler(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='run the tasks on a Dask cluster: tcp://HOST:PORT of a running scheduler, '
+                        'or local:N for a local cluster of N worker processes (default: none)')
+
+
 def _settings(args):
-    from ..analysis.sweep import ContinuationSettings
+    from ..analysis.continuation import ContinuationSettings
     return ContinuationSettings(frequency=args.frequency, duty=args.duty, n_periods=args.periods,
                                 n_record=args.record, x0=args.x0, rtol=args.rtol,
                                 atol=args.atol)
 
 
-def cmd_bifurcation(args) -> int:
-    from ..mapcache import load_or_build
-    from ..analysis.classify import paper_label
-    from ..analysis.sec33_plots import plot_bifurcation
-    from ..analysis.sweep import continuation, crossed_position, pd_grid, studied_fold
+def _scheduler(args):
+    from ..analysis.executors import parse_scheduler
+    return parse_scheduler(args.scheduler) if args.scheduler else None
 
-    params = params_from_args(args)
-    settings = _settings(args)
-    grid = pd_grid(args.pd_from, args.pd_to, args.pd_step)
-    fold = studied_fold(params, settings.x0)
+
+# ------------------------------------------------------------------ bifurcation
+def _run_continuation(args, params, grid, settings):
+    """The continuation: in this process with progress lines, or as one task on a cluster."""
+    from ..analysis.continuation import continuation
+    scheduler = _scheduler(args)
+    if scheduler is not None:
+        from ..analysis.executors import open_executor
+        from ..analysis.tasks import Task, continuation_task, iter_sweep
+        task = Task(None, continuation_task, (params.to_flat(), asdict(settings), list(grid)))
+        with open_executor(scheduler) as (ex, where):
+            print(f'  on {where}', file=sys.stderr)
+            fin = next(iter_sweep([task], ex))
+        if fin.exception is not None:
+            raise fin.exception
+        return fin.result, None
+    from ..mapcache import load_or_build
     rmap = load_or_build(params, model='G')
-    print(f'fold x_b = {fold.x_b * 1e3:g} mm, h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm: '
-          f'crossed when x_c > {crossed_position(params, fold) * 1e3:.3f} mm; '
-          f'{grid.size} values of P_d, {settings.frequency:g} Hz, D = {settings.duty:g}',
-          file=sys.stderr)
-    t0 = time.perf_counter()
     last = ['']
 
     def on_step(s):
@@ -78,7 +100,29 @@ def cmd_bifurcation(args) -> int:
             print(f'  P_d = {s.P_d * 1e3:7.2f} mN: {s.label}', file=sys.stderr)
         last[0] = s.label
 
-    cont = continuation(params, grid, settings, rmap, on_step=on_step)
+    return continuation(params, grid, settings, rmap, on_step=on_step), rmap
+
+
+def cmd_bifurcation(args) -> int:
+    import csv
+    from ..analysis.classify import paper_label
+    from ..analysis.continuation import check_forces, check_workload, pd_grid
+    from ..analysis.sec33_plots import plot_bifurcation
+    from ..model.folds import crossed_position, next_fold
+
+    params = params_from_args(args)
+    settings = _settings(args)
+    check_forces(args.pd_from, args.pd_to, settings)
+    grid = pd_grid(args.pd_from, args.pd_to, args.pd_step)
+    check_workload(grid.size, settings)
+    _scheduler(args)                        # a bad address is refused before any work
+    fold = next_fold(params, settings.x0)
+    print(f'fold x_b = {fold.x_b * 1e3:g} mm, h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm: '
+          f'crossed when x_c > {crossed_position(params, fold) * 1e3:.3f} mm; '
+          f'{grid.size} values of P_d, {settings.frequency:g} Hz, D = {settings.duty:g}',
+          file=sys.stderr)
+    t0 = time.perf_counter()
+    cont, rmap = _run_continuation(args, params, grid, settings)
     wall = time.perf_counter() - t0
     if cont.critical is not None:
         before = cont.before_crossing
@@ -101,8 +145,8 @@ def cmd_bifurcation(args) -> int:
                     w.writerow(head + [k] + [repr(float(v)) for v in row])
         print(f'wrote {path}')
     if args.portrait:
+        from ..analysis.portraits import steady_series
         from ..analysis.sec33_plots import plot_portraits
-        from ..analysis.sweep import steady_series
         ok = [s for s in cont.steps if not s.crossed]
         if not ok:
             raise ParameterError('--portrait: no steady motion before the crossing')
@@ -116,8 +160,8 @@ def cmd_bifurcation(args) -> int:
                                      if args.plot else 'portraits.png')
         print(f'wrote {plot_portraits(items, out)}')
     if args.crossing_plot:
+        from ..analysis.portraits import crossing_series, steady_series
         from ..analysis.sec33_plots import plot_crossing
-        from ..analysis.sweep import crossing_series, steady_series
         before = cont.before_crossing
         if cont.critical is None or before is None:
             raise ParameterError('--crossing-plot: no crossing after a steady motion in the range')
@@ -137,68 +181,151 @@ def cmd_bifurcation(args) -> int:
     return 0
 
 
-def cmd_critical_force(args) -> int:
-    from concurrent.futures import ProcessPoolExecutor
-    from ..analysis.classify import family_of_label, paper_label
-    from ..analysis.sec33_plots import plot_critical_force
-    from ..analysis.sweep import critical_force_tasks, pd_grid, run_sweep
-
-    name, lo, hi, step = args.vary
-    try:
-        lo, hi, step = float(lo), float(hi), float(step)
-    except ValueError:
-        raise ParameterError(f'--vary {name}: FROM TO STEP must be numbers, got {args.vary[1:]}') from None
+# ------------------------------------------------------------------ critical-force
+def _axis(vary: list[str]):
+    """``NAME FROM TO STEP`` -> (name, grid of values)."""
+    from ..analysis.continuation import pd_grid
+    name, *rng = vary
     if name not in _vary_names():
         raise ParameterError(f'--vary: {name!r} is not one of {", ".join(_vary_names())}')
-    values = pd_grid(lo, hi, step)
+    try:
+        lo, hi, step = (float(v) for v in rng)
+    except ValueError:
+        raise ParameterError(f'--vary {name}: FROM TO STEP must be numbers, got {rng}') from None
+    try:
+        return name, pd_grid(lo, hi, step)
+    except ParameterError as exc:
+        raise ParameterError(f'--vary {name}: {exc}') from None
+
+
+def _masked(flat: dict, names, index: int) -> dict:
+    """The parameters a sweep's points share: the varied entries blanked."""
+    out = dict(flat)
+    for name in names:
+        if name.startswith('folds.'):
+            col = list(out[name])
+            col[index] = None
+            out[name] = col
+        else:
+            out[name] = None
+    return out
+
+
+class _Progress:
+    """A tqdm bar on stderr when it is a terminal, else one line per finished point."""
+
+    def __init__(self, total: int, quiet: bool) -> None:
+        self.quiet, self.bar = quiet, None
+        if not quiet and total and sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, file=sys.stderr, unit='point', dynamic_ncols=True)
+
+    def update(self, line: str, failed: bool) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+            if failed:
+                self.bar.write(line, file=sys.stderr)
+        elif not self.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _row_cells(point, res: dict, error: str, paper_labels: bool, two_d: bool) -> list:
+    from ..analysis.classify import family_of_label, paper_label
+    lab = paper_label(res['label']) if paper_labels else res['label']
+    cells = [repr(float(v)) for v in point]
+    cells += [repr(float(res['critical'])), int(res['crossed']), lab, family_of_label(res['label']),
+              repr(float(res['P_d_before'])), res['n_runs']]
+    if two_d:
+        cells.append(f'{res.get("cpu", math.nan):.3f}')
+    return cells + [f'{res.get("wall", math.nan):.3f}', error]
+
+
+def cmd_critical_force(args) -> int:
+    from ..analysis.continuation import check_search
+    from ..analysis.executors import check_jobs, open_executor
+    from ..analysis.sweep_csv import SweepCSV
+    from ..analysis.tasks import iter_sweep, map_tasks, studied_fold_index, vary_params
+    from ..model.params import CapsuleParams
+
+    if len(args.vary) > 2:
+        raise ParameterError(f'--vary may be given once (a curve) or twice (a map), got '
+                             f'{len(args.vary)} times')
+    axes = [_axis(v) for v in args.vary]
+    names = [name for name, _ in axes]
+    two_d = len(axes) == 2
     params = params_from_args(args)
     flat = params.to_flat()
     settings = _settings(args)
-    from ..analysis.sweep import vary_params
-    from ..model.params import CapsuleParams
-    for v in (values[0], values[-1]):    # refuse a bad range before starting workers
-        CapsuleParams.from_flat(vary_params(flat, name, v), strict=True)
-    tasks = critical_force_tasks(flat, name, values, settings, args.pd_from, args.pd_to,
-                                 args.pd_step, args.coarse_step)
-    jobs = args.jobs if args.jobs else (os.cpu_count() or 1)
+    check_search(args.pd_from, args.pd_to, args.pd_step, args.coarse_step, settings)
+    scheduler = _scheduler(args)
+    if scheduler is None:
+        check_jobs(args.jobs)
+    index = studied_fold_index(flat, settings)
+    corners = [[a[0], a[-1]] for _, a in axes]
+    for c0 in corners[0]:                # refuse a bad range before starting workers
+        for c1 in (corners[1] if two_d else [None]):
+            p = vary_params(flat, names[0], c0, index)
+            if two_d:
+                p = vary_params(p, names[1], c1, index)
+            CapsuleParams.from_flat(p, strict=True)
+    search = {'pd_from': args.pd_from, 'pd_to': args.pd_to, 'pd_step': args.pd_step,
+              'coarse_step': args.coarse_step}
+    tasks = map_tasks(flat, axes, settings, search)
+    header = (tuple(names) + MAP_COLUMNS) if two_d else CRITICAL_HEADER
+    keys = names if two_d else ['value']
+    stored = {'format': SWEEP_FORMAT, 'vary': names, 'params': _masked(flat, names, index),
+              'settings': asdict(settings), 'search': search, 'paper_labels': args.paper_labels}
+    out = SweepCSV(args.csv, header, keys, stored, resume=args.resume)   # refuses, writes nothing
+    todo = [t for t in tasks if not out.done(t.tag)]
     t0 = time.perf_counter()
-    print(f'{len(tasks)} values of {name}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '
-          f'step {args.pd_step * 1e3:g} mN'
-          + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
-          + f', {jobs} process(es)', file=sys.stderr)
-
-    def progress(done, total, task, res):
-        if args.quiet:
-            return
-        crit = res['critical']
-        txt = f'{crit * 1e3:.2f} mN' if math.isfinite(crit) else 'not crossed'
-        err = f' ERROR {res["error"]}' if res.get('error') else ''
-        print(f'[{done}/{total}] {name} = {task.tag:.6g}: {txt}, before: {res["label"]} '
-              f'({res["wall"]:.1f} s, {time.perf_counter() - t0:.0f} s total){err}',
-              file=sys.stderr, flush=True)
-
-    if jobs == 1:
-        results = run_sweep(tasks, None, progress)
+    what = ' x '.join(f'{len(a)} values of {n}' for n, a in axes)
+    resumed = (f'; resuming {out.path}: {len(tasks) - len(todo)} of {len(tasks)} points done'
+               if out.resumed else '')
+    if not todo:
+        print(f'{what}{resumed}: nothing to run', file=sys.stderr)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            results = run_sweep(tasks, ex, progress)
-    path = Path(args.csv)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open('w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(CRITICAL_HEADER)
-        for v, r in zip(values, results):
-            lab = paper_label(r['label']) if args.paper_labels else r['label']
-            w.writerow([repr(float(v)), repr(float(r['critical'])), int(r['crossed']), lab,
-                        family_of_label(r['label']), repr(float(r['P_d_before'])), r['n_runs'],
-                        f'{r["wall"]:.3f}', r.get('error', '')])
-    n_err = sum(1 for r in results if r.get('error'))
-    print(f'{len(results)} points in {time.perf_counter() - t0:.1f} s; wrote {path}'
-          + (f'; {n_err} failed (see the error column)' if n_err else ''))
+        with open_executor(scheduler, args.jobs) as (ex, where), out.open():
+            print(f'{what}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '
+                  f'step {args.pd_step * 1e3:g} mN'
+                  + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
+                  + f', on {where}{resumed}', file=sys.stderr, flush=True)
+            bar = _Progress(len(todo), args.quiet)
+            try:
+                for done, fin in enumerate(iter_sweep(todo, ex), 1):
+                    res = fin.result
+                    error = fin.error or (res or {}).get('error', '')
+                    if res is None:
+                        res = {'critical': math.nan, 'crossed': False, 'label': 'none',
+                               'P_d_before': math.nan, 'n_runs': 0}
+                    out.append(_row_cells(fin.task.tag, res, error, args.paper_labels, two_d))
+                    crit = res['critical']
+                    txt = f'{crit * 1e3:.2f} mN' if math.isfinite(crit) else 'not crossed'
+                    at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(names, fin.task.tag))
+                    bar.update(f'[{done}/{len(todo)}] {at}: {txt}, before: {res["label"]} '
+                               f'({res.get("wall", 0.0):.1f} s, {time.perf_counter() - t0:.0f} s '
+                               f'total)' + (f' ERROR {error}' if error else ''), bool(error))
+            finally:
+                bar.close()
+    out.finish()
+    rows = [out.rows.get(tuple(t.tag)) for t in tasks]
+    n_err = sum(1 for r in rows if r is None or r['error'])
+    print(f'{len(tasks)} points ({len(todo)} run now) in {time.perf_counter() - t0:.1f} s; '
+          f'wrote {out.path}' + (f'; {n_err} failed (see the error column)' if n_err else ''))
     if args.plot:
+        from ..analysis.sec33_plots import plot_critical_force, plot_critical_map
         title = f'{settings.frequency:g} Hz, D = {settings.duty:g}'
-        print(f'wrote {plot_critical_force(name, values, results, args.plot, title)}')
-    return 1 if n_err == len(results) else 0
+        results = [{'critical': float(r['critical_P_d']), 'label': r['label_before']}
+                   if r is not None else {'critical': math.nan, 'label': 'none'} for r in rows]
+        if two_d:
+            path = plot_critical_map(names, axes[0][1], axes[1][1], results, args.plot, title)
+        else:
+            path = plot_critical_force(names[0], axes[0][1], results, args.plot, title)
+        print(f'wrote {path}')
+    return 1 if n_err == len(tasks) else 0
 
 
 def register(sub) -> None:
@@ -214,6 +341,7 @@ def register(sub) -> None:
     p.add_argument('--step', dest='pd_step', type=positive, required=True, metavar='DPD',
                    help='P_d step [N]')
     _add_excitation(p)
+    _add_scheduler(p)
     p.add_argument('--csv', metavar='OUT.csv', help='CSV: ' + ','.join(BIFURCATION_HEADER))
     p.add_argument('--plot', metavar='OUT.png', help='bifurcation diagram')
     p.add_argument('--paper-labels', action='store_true',
@@ -230,13 +358,15 @@ def register(sub) -> None:
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     p.set_defaults(func=cmd_bifurcation)
 
-    p = sub.add_parser('critical-force', help='critical driven force against a fold or tissue '
-                                              'parameter (Figs. 8a, 11a, 12a, 13a)')
+    p = sub.add_parser('critical-force', help='critical driven force against one fold or tissue '
+                                              'parameter (Figs. 8a, 11a, 12a, 13a) or a map over two')
     add_config(p)
-    p.add_argument('--vary', nargs=4, required=True, metavar=('NAME', 'FROM', 'TO', 'STEP'),
+    p.add_argument('--vary', nargs=4, action='append', required=True,
+                   metavar=('NAME', 'FROM', 'TO', 'STEP'),
                    help='parameter (SI): ' + ', '.join(VARY_NAMES)
                         + ' or any other scalar model parameter (spring.stiffness, ...); '
-                          'folds.* change the studied (first) fold')
+                          'folds.* change the studied (first) fold. Twice: a 2-D map, one '
+                          'point per pair')
     p.add_argument('--pd-from', type=finite, default=5e-3, metavar='N',
                    help='first P_d of each continuation [N] (default 5e-3)')
     p.add_argument('--pd-to', type=finite, default=100e-3, metavar='N',
@@ -248,9 +378,18 @@ def register(sub) -> None:
                         '(default 0: the paper method, every step)')
     _add_excitation(p)
     p.add_argument('--jobs', type=int, default=0, metavar='N',
-                   help='worker processes (default: the core count)')
-    p.add_argument('--csv', required=True, metavar='OUT.csv', help='CSV: ' + ','.join(CRITICAL_HEADER))
-    p.add_argument('--plot', metavar='OUT.png', help='critical boundary coloured by class')
+                   help='worker processes without --scheduler (default: the core count)')
+    _add_scheduler(p)
+    p.add_argument('--csv', required=True, metavar='OUT.csv',
+                   help='CSV, one row per point as it finishes: ' + ','.join(CRITICAL_HEADER)
+                        + '; for a map: NAME1,NAME2,' + ','.join(MAP_COLUMNS)
+                        + ' (settings in OUT.csv.settings.json)')
+    p.add_argument('--resume', action='store_true',
+                   help='keep the points already in OUT.csv (same settings, else refused) and '
+                        'run the rest, and those that failed')
+    p.add_argument('--plot', metavar='OUT.png',
+                   help='critical boundary coloured by class; for a map a heat map with the class '
+                        'marked')
     p.add_argument('--paper-labels', action='store_true',
                    help="labels in the paper's order (front and rear counts swapped)")
     p.add_argument('--quiet', action='store_true', help='no progress lines')
