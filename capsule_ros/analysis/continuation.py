@@ -35,7 +35,7 @@ from .classify import MotionClass, classify, impacts_per_period
 __all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'ContinuationRunner', 'pd_grid',
            'continuation', 'critical_force', 'check_forces', 'check_workload', 'check_search',
            'CALIBRATED_FREQUENCY', 'CALIBRATED_DUTY', 'MAX_PERIODS', 'MAX_GRID',
-           'MAX_CONTINUATION_PERIODS']
+           'MAX_CONTINUATION_PERIODS', 'MAX_CONTINUATION_TIME']
 
 #: defaults chosen by the calibration sweep of docs/sec33.md (scripts/calibrate_sec33.py)
 CALIBRATED_FREQUENCY = 25.0
@@ -45,9 +45,12 @@ CALIBRATED_DUTY = 0.4
 MAX_PERIODS = 100_000
 #: ... values in one grid (of P_d or of a swept parameter) ...
 MAX_GRID = 100_000
-#: ... and values x periods of one continuation (about 6 CPU minutes at the measured
-#: 36 us per period; the paper's Fig. 9 is 25 200 periods)
+#: ... values x periods of one continuation (the paper's Fig. 9 is 25 200 periods) ...
 MAX_CONTINUATION_PERIODS = 10_000_000
+#: ... and its simulated time [s] (10^7 periods at the calibrated 25 Hz): the cost
+#: grows with the simulated time at low frequencies (measured 26 us per period at 25 Hz,
+#: 0.94 ms at 0.1 Hz, 7 ms at 0.01 Hz; about 5 CPU minutes for this limit)
+MAX_CONTINUATION_TIME = 4e5
 #: integrator tolerances accepted (below 1e-12 the step size underflows in double precision)
 RTOL_RANGE = (1e-12, 1e-1)
 ATOL_RANGE = (1e-15, 1e-3)
@@ -120,12 +123,18 @@ def pd_grid(start: float, stop: float, step: float) -> np.ndarray:
 
 
 def check_workload(n_values: int, settings: ContinuationSettings) -> None:
-    """Refuse a continuation of more than :data:`MAX_CONTINUATION_PERIODS` periods."""
+    """Refuse a continuation of more than :data:`MAX_CONTINUATION_PERIODS` periods or
+    :data:`MAX_CONTINUATION_TIME` seconds of simulated time."""
     total = n_values * settings.n_periods
     if total > MAX_CONTINUATION_PERIODS:
         raise ParameterError(f'{n_values} values of P_d x {settings.n_periods} periods = {total} '
                              f'periods is above the limit of {MAX_CONTINUATION_PERIODS} for one '
                              'continuation (use a coarser step or fewer periods)')
+    seconds = total * settings.period
+    if not seconds <= MAX_CONTINUATION_TIME:
+        raise ParameterError(f'{total} periods of {settings.period:.6g} s = {seconds:.3g} s of '
+                             f'simulated time is above the limit of {MAX_CONTINUATION_TIME:g} s '
+                             'for one continuation (raise the frequency or run fewer periods)')
 
 
 def check_forces(pd_from: float, pd_to: float, settings: ContinuationSettings) -> None:

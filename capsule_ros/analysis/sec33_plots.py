@@ -114,10 +114,11 @@ def _edges(v: np.ndarray) -> np.ndarray:
 
 def plot_critical_map(names: Sequence[str], xs: Sequence[float], ys: Sequence[float],
                       results: Sequence[Mapping], path: str | Path, title: str = '') -> Path:
-    """Critical driven force over two parameters: a grey heat map (darker = more force,
-    labelled contours every 2 mN) with the class of the last motion before crossing
-    marked at each point in the colours of the 1-D boundaries (period-1 blue, period-2
-    green, irregular red, longer periods orange); not crossed: white with a black x.
+    """Critical driven force over two parameters: a grey heat map (darker = more force)
+    with the class of the last motion before crossing marked by a dot in each cell, in
+    the colours of the 1-D boundaries (period-1 blue, period-2 green, irregular red,
+    longer periods orange); on grids up to 16 x 16 the value [mN] is written in the
+    cell.  Not crossed or failed: an empty cell with a black x.
 
     ``results``: one mapping (``critical`` [N], ``label``) per point, ``xs`` slowest
     (the order of :func:`capsule_ros.analysis.tasks.map_tasks`)."""
@@ -128,32 +129,42 @@ def plot_critical_map(names: Sequence[str], xs: Sequence[float], ys: Sequence[fl
     y = np.asarray(ys, dtype=float) * fy
     z = np.array([r['critical'] for r in results], dtype=float).reshape(x.size, y.size) * 1e3
     fam = np.array([family_of_label(r['label']) for r in results]).reshape(x.size, y.size)
-    fig, ax = plt.subplots(figsize=(7.2, 5.4))
+    fig, ax = plt.subplots(figsize=(7.6, 5.6))
     finite = z[np.isfinite(z)]
-    lo, hi = (finite.min(), finite.max()) if finite.size else (0.0, 1.0)
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    span = max(hi - lo, 1e-9)
+    vmin = lo - 0.15 * span
     mesh = ax.pcolormesh(_edges(x), _edges(y), np.ma.masked_invalid(z).T, cmap='Greys',
-                         vmin=lo - 0.35 * (hi - lo + 1e-9), vmax=hi, shading='flat')
+                         vmin=vmin, vmax=hi + 0.25 * span, shading='flat')
     cbar = fig.colorbar(mesh, ax=ax, pad=0.02)
     cbar.set_label('critical driven force $P_d$ [mN]')
-    if x.size > 1 and y.size > 1 and finite.size > 3 and hi > lo:
-        levels = np.arange(np.ceil(lo / 2) * 2, hi + 1e-9, 2.0)
-        if levels.size:
-            cs = ax.contour(x, y, z.T, levels=levels, colors='k', linewidths=0.6, alpha=0.7)
-            ax.clabel(cs, fmt='%g', fontsize=7)
     X, Y = np.meshgrid(x, y, indexing='ij')
-    ms = max(3.0, min(9.0, 60.0 / max(x.size, y.size)))
+    n = max(x.size, y.size)
+    text = n <= 16
+    ms = max(1.5, min(8.0, 120.0 / n))
+    dy = (np.diff(_edges(y)) * 0.22)[None, :] * np.ones_like(X) if text else 0.0
     for f in ('period-1', 'period-2', 'other', 'irregular', 'none'):
         sel = (fam == f) & np.isfinite(z)
         if sel.any():
-            ax.plot(X[sel], Y[sel], 's', ms=ms, color=FAMILY_COLOURS[f], mec='k', mew=0.4,
+            yy = (Y + dy)[sel] if text else Y[sel]
+            ax.plot(X[sel], yy, 'o', ms=ms, color=FAMILY_COLOURS[f], mec='w', mew=0.6,
                     label=_FAMILY_NAMES.get(f, f), ls='none')
+    if text:
+        for i in range(x.size):
+            for j in range(y.size):
+                if np.isfinite(z[i, j]):
+                    shade = (z[i, j] - vmin) / (hi + 0.25 * span - vmin)
+                    ax.text(X[i, j], Y[i, j] - 0.6 * dy[i, j], f'{z[i, j]:.1f}', ha='center',
+                            va='center', fontsize=max(5.0, min(8.0, 90.0 / n)),
+                            color='w' if shade > 0.55 else 'k')
     miss = ~np.isfinite(z)
     if miss.any():
         ax.plot(X[miss], Y[miss], 'x', ms=ms, color='k', label='not crossed / failed', ls='none')
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(0.0, -0.13), ncol=5, frameon=False,
-              title='class before crossing', title_fontsize=7)
+    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(0.0, -0.11), ncol=6, frameon=False,
+              title='class of the last motion before crossing', title_fontsize=7,
+              alignment='left')
     if title:
         ax.set_title(title, fontsize=9)
     return save(fig, path, dpi=100)

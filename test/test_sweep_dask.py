@@ -1,0 +1,130 @@
+"""Sweeps on a real Dask cluster (a ``LocalCluster`` of worker processes on 127.0.0.1):
+``--scheduler local:N`` gives the process pool's results, and a worker killed mid-sweep
+does not lose the sweep (Dask runs its task again elsewhere)."""
+import csv
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from capsule_ros.analysis.executors import Scheduler, open_executor
+from capsule_ros.analysis.tasks import Task, iter_sweep, run_sweep
+
+#: 60 periods per value, 1 mN steps; friction and stiffness do not enter the map
+QUICK = ['--pd-from', '0.015', '--pd-to', '0.04', '--pd-step', '0.001', '--periods', '60',
+         '--record', '10', '--quiet']
+SWEEP = ['critical-force', '--vary', 'tissue.friction', '0.15', '0.25', '0.05',
+         '--vary', 'spring.stiffness', '50', '70', '20']
+
+
+@pytest.fixture(scope='module', autouse=True)
+def _cache(tmp_path_factory):
+    old = os.environ.get('CAPSULE_ROS_CACHE')
+    os.environ['CAPSULE_ROS_CACHE'] = str(tmp_path_factory.mktemp('cache'))
+    yield
+    if old is None:
+        os.environ.pop('CAPSULE_ROS_CACHE', None)
+    else:
+        os.environ['CAPSULE_ROS_CACHE'] = old
+
+
+def _main(*args):
+    from capsule_ros.cli import main
+    return main([str(a) for a in args])
+
+
+def _rows(path):
+    with open(path, newline='') as fh:
+        return list(csv.DictReader(fh))
+
+
+def _results(path):
+    return [{k: v for k, v in r.items() if k not in ('wall_s', 'cpu_s')} for r in _rows(path)]
+
+
+def _pid():
+    return os.getpid()
+
+
+def _fail(x):
+    raise ValueError(f'bad point {x}')
+
+
+@pytest.fixture(scope='module')
+def pool_result(tmp_path_factory):
+    out = tmp_path_factory.mktemp('pool') / 'pool.csv'
+    assert _main(*SWEEP, *QUICK, '--jobs', '2', '--csv', out) == 0
+    return _results(out)
+
+
+def test_local_cluster_gives_the_process_pool_results(tmp_path, pool_result, capsys):
+    out = tmp_path / 'dask.csv'
+    assert _main(*SWEEP, *QUICK, '--scheduler', 'local:2', '--csv', out) == 0
+    assert 'local Dask cluster of 2 workers' in capsys.readouterr().err
+    assert _results(out) == pool_result and len(pool_result) == 6
+    # 1-D through the same cluster kind: the CSV header of the paper's curves is kept
+    one = tmp_path / 'one.csv'
+    assert _main('critical-force', '--vary', 'tissue.friction', '0.15', '0.25', '0.05', *QUICK,
+                 '--set', 'spring.stiffness=50', '--scheduler', 'local:2', '--csv', one) == 0
+    assert [(r['critical_P_d'], r['label_before']) for r in _rows(one)] == \
+        [(r['critical_P_d'], r['label_before']) for r in pool_result[0::2]]
+
+
+def test_tasks_that_fail_come_back_as_errors_on_the_cluster():
+    from dask.distributed import Client, LocalCluster
+    tasks = [Task(i, _fail if i == 1 else abs, (-i,)) for i in range(3)]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host='127.0.0.1',
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        got = {f.index: f for f in iter_sweep(tasks, client.get_executor())}
+        assert got[1].error == 'ValueError: bad point -1' and got[1].result is None
+        assert got[0].result == 0 and got[2].result == 2 and got[2].error == ''
+        with pytest.raises(ValueError):
+            run_sweep(tasks, client.get_executor())
+
+
+def test_a_killed_worker_does_not_lose_the_sweep(tmp_path):
+    """SIGKILL the worker running a task while the CLI sweeps on the cluster
+    (``--scheduler tcp://...``): the scheduler runs that task again, every point comes
+    back, with the results of the process pool."""
+    from dask.distributed import Client, LocalCluster
+    out = tmp_path / 'killed-worker.csv'
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        code = []
+        # 100 periods per value: long enough tasks that one is running when we kill
+        argv = [*SWEEP, *QUICK, '--periods', '100', '--pd-step', '0.0005',
+                '--scheduler', cluster.scheduler_address, '--csv', out]
+        runner = threading.Thread(target=lambda: code.append(_main(*argv)))
+        runner.start()
+        try:
+            deadline = time.monotonic() + 120
+            victim = None
+            while victim is None:                     # wait for a task on a worker
+                assert time.monotonic() < deadline and runner.is_alive(), 'nothing ran'
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    victim = busy[0]
+                else:
+                    time.sleep(0.01)
+            pid = client.run(_pid, workers=[victim])[victim]
+            os.kill(pid, signal.SIGKILL)
+        finally:
+            runner.join(timeout=180)
+        assert not runner.is_alive() and code == [0]
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)                           # the worker really died
+    rows = _rows(out)
+    assert len(rows) == 6 and all(r['error'] == '' and r['crossed'] == '1' for r in rows)
+    pool = tmp_path / 'pool.csv'
+    assert _main(*argv[:-4], '--jobs', '2', '--csv', pool) == 0
+    assert _results(out) == _results(pool)
+
+
+def test_open_executor_closes_its_local_cluster():
+    with open_executor(Scheduler(local=1)) as (ex, where):
+        client = ex._client
+        assert run_sweep([Task(0, abs, (-3,))], ex) == [3]
+        assert 'local Dask cluster' in where
+    assert client.status == 'closed'
