@@ -166,6 +166,39 @@ def test_two_vary_options_give_a_map(tmp_path, capsys):
     assert 'wrote' in capsys.readouterr().out
 
 
+# ------------------------------------------------------------------ progress
+def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(tmp_path):
+    import pty
+    argv = [sys.executable, '-m', 'capsule_ros.cli', 'critical-force', *FRICTION,
+            *[a for a in QUICK if a != '--quiet'], '--jobs', '1']
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND='Agg')
+    piped = subprocess.run(argv + ['--csv', str(tmp_path / 'a.csv')], env=env, cwd=tmp_path,
+                           capture_output=True, text=True, timeout=240)
+    assert piped.returncode == 0
+    lines = piped.stderr.splitlines()
+    assert [ln.split(']')[0] for ln in lines if ln.startswith('[')] == ['[1/3', '[2/3', '[3/3']
+    master, slave = pty.openpty()   # a terminal that reports no size (0 x 0), as some do
+    try:
+        proc = subprocess.Popen(argv + ['--csv', str(tmp_path / 'b.csv')], env=env, cwd=tmp_path,
+                                stdout=subprocess.DEVNULL, stderr=slave)
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:          # the terminal closed: the command ended
+                break
+            if not data:
+                break
+            chunks.append(data)
+        assert proc.wait(timeout=240) == 0
+    finally:
+        os.close(master)
+    tty = b''.join(chunks).decode(errors='replace')
+    assert '3/3' in tty and '100%' in tty and 'point/s' in tty   # tqdm: count, bar, rate
+    assert '[1/3]' not in tty
+
+
 # ------------------------------------------------------------------ kill and resume
 def test_a_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
     """SIGKILL the command after two rows are on disk, ``--resume``, and compare with a run

@@ -128,3 +128,14 @@ def test_open_executor_closes_its_local_cluster():
         assert run_sweep([Task(0, abs, (-3,))], ex) == [3]
         assert 'local Dask cluster' in where
     assert client.status == 'closed'
+
+
+def test_bifurcation_runs_its_continuation_on_the_cluster(tmp_path):
+    argv = ['bifurcation', '--set', 'folds.height=[0.0013]', '--from', '0.018', '--to', '0.03',
+            '--step', '0.0005', '--periods', '100', '--quiet']
+    assert _main(*argv, '--csv', tmp_path / 'here.csv') == 0
+    assert _main(*argv, '--scheduler', 'local:1', '--csv', tmp_path / 'there.csv',
+                 '--crossing-plot', tmp_path / 'x.png') == 0
+    assert (tmp_path / 'here.csv').read_bytes() == (tmp_path / 'there.csv').read_bytes()
+    assert _rows(tmp_path / 'here.csv')[-1]['crossed'] == '1'
+    assert (tmp_path / 'x.png').stat().st_size > 1000   # drawn from the returned end states

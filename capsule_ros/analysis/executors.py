@@ -90,7 +90,9 @@ def open_executor(scheduler: Scheduler | None = None, jobs: int = 1,
         with LocalCluster(n_workers=scheduler.local, threads_per_worker=1, processes=True,
                           host='127.0.0.1', dashboard_address=None) as cluster, \
                 Client(cluster) as client:
-            yield client.get_executor(pure=False), f'a local Dask cluster of {scheduler.local} workers'
+            n = scheduler.local
+            yield client.get_executor(pure=False), \
+                f'a local Dask cluster of {n} worker{"s" if n > 1 else ""}'
         return
     try:
         client = Client(scheduler.address, timeout=connect_timeout)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from dataclasses import asdict
@@ -217,8 +218,16 @@ class _Progress:
     def __init__(self, total: int, quiet: bool) -> None:
         self.quiet, self.bar = quiet, None
         if not quiet and total and sys.stderr.isatty():
+            import shutil
             from tqdm import tqdm
-            self.bar = tqdm(total=total, file=sys.stderr, unit='point', dynamic_ncols=True)
+            try:                        # a terminal that reports no size gets 80 x 24
+                size = os.get_terminal_size(sys.stderr.fileno())
+            except (OSError, ValueError):
+                size = os.terminal_size((0, 0))
+            if not (size.columns and size.lines):
+                size = shutil.get_terminal_size()
+            self.bar = tqdm(total=total, file=sys.stderr, unit='point', ncols=size.columns,
+                            nrows=size.lines)
 
     def update(self, line: str, failed: bool) -> None:
         if self.bar is not None:
