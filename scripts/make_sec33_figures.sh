@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The pictures of docs/sec33.md (Figs. 8-13 of the paper), with the calibrated defaults
-# (25 Hz, D = 0.4). Run from the repository root; about 6 min on 2 cores.
+# (25 Hz, D = 0.4), and the 2-D map of docs/sec33.md (fold height x half-width, beyond the
+# paper). Run from the repository root; about 6 min on 2 cores, plus 3-4 min for the map.
 # Usage: bash scripts/make_sec33_figures.sh [OUTDIR [CSVDIR]]   (default docs/img, CSVs to a temp dir)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -45,5 +46,10 @@ for E in 30000 60000 100000 150000; do
   "${CR[@]}" bifurcation --set "tissue.young_modulus=$E" "${BIF[@]}" \
     --csv "$CSV/fig13-E$E.csv" --plot "$OUT/sec33-fig13-E$E.png"
 done
+# Beyond the paper: the critical force over fold height x half-width (10 x 10 points) on a
+# local Dask cluster of 2 workers (any cluster: --scheduler tcp://HOST:PORT)
+"${CR[@]}" critical-force --vary folds.height 0.001 0.00325 0.00025 \
+  --vary folds.half_width 0.001 0.0055 0.0005 --scheduler local:2 --paper-labels --quiet \
+  --csv "$CSV/map-height-width.csv" --plot "$OUT/sec33-map-height-width.png"
 ls -la "$OUT"/sec33-*.png
 echo "CSVs in $CSV"

@@ -7,15 +7,18 @@
   capsule_ros installed; each builds or loads its own resistance maps
   (``$CAPSULE_ROS_CACHE`` on the worker).
 * ``local:N``: a Dask ``LocalCluster`` of N single-threaded worker processes on this
-  machine, bound to 127.0.0.1, without a dashboard; closed at the end.
+  machine, every server bound to 127.0.0.1, without a dashboard, only errors logged;
+  closed at the end.
 
 Without a scheduler: ``jobs`` worker processes (``ProcessPoolExecutor``), or this process
 for ``jobs = 1``.  :func:`open_executor` is a context manager that closes what it opened.
 """
 from __future__ import annotations
 
+import logging
 import os
 import re
+import warnings
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -87,9 +90,13 @@ def open_executor(scheduler: Scheduler | None = None, jobs: int = 1,
         return
     from dask.distributed import Client, LocalCluster
     if scheduler.local:
-        with LocalCluster(n_workers=scheduler.local, threads_per_worker=1, processes=True,
-                          host='127.0.0.1', dashboard_address=None) as cluster, \
-                Client(cluster) as client:
+        with warnings.catch_warnings():
+            # its HTTP server (health, metrics) takes another loopback port when 8787 is taken
+            warnings.filterwarnings('ignore', message='Port 8787 is already in use')
+            cluster = LocalCluster(n_workers=scheduler.local, threads_per_worker=1,
+                                   processes=True, host='127.0.0.1', dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+        with cluster, Client(cluster) as client:
             n = scheduler.local
             yield client.get_executor(pure=False), \
                 f'a local Dask cluster of {n} worker{"s" if n > 1 else ""}'
