@@ -36,7 +36,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from capsule_ros.analysis.continuation import ContinuationSettings, continuation, pd_grid  # noqa: E402
-from capsule_ros.analysis.executors import Scheduler, open_executor  # noqa: E402
 from capsule_ros.analysis.tasks import Task, critical_force_tasks, run_sweep  # noqa: E402
 from capsule_ros.model.params import CapsuleParams, Fold  # noqa: E402
 

@@ -98,6 +98,17 @@ def test_bad_workloads_are_refused_before_any_work(tmp_path, capsys, argv, words
     assert time.perf_counter() - t0 < 30   # refused, not run (a generous bound on a busy machine)
 
 
+def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
+    (tmp_path / 'file').write_text('x')
+    for argv in (C + ['--csv', tmp_path], C + ['--csv', tmp_path / 'file' / 'out.csv'],
+                 C + ['--csv', tmp_path / 'ok.csv', '--plot', tmp_path / 'file' / 'p.png'],
+                 B + ['--csv', tmp_path], B + ['--crossing-plot', tmp_path / 'file' / 'x.png']):
+        assert _main(*argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and ('is a directory' in err[0] or 'not a directory' in err[0]), err
+    assert not (tmp_path / 'ok.csv').exists()
+
+
 def test_a_refused_resume_leaves_the_file_alone(tmp_path, capsys):
     out = tmp_path / 'f.csv'
     assert _main('critical-force', *FRICTION, *QUICK, '--csv', out) == 0
@@ -200,6 +211,32 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(tmp_path):
 
 
 # ------------------------------------------------------------------ kill and resume
+def test_ctrl_c_keeps_the_finished_points_and_says_how_to_resume(tmp_path):
+    out = tmp_path / 'int.csv'
+    argv = [sys.executable, '-m', 'capsule_ros.cli', 'critical-force', '--vary', 'tissue.friction',
+            '0.15', '0.29', '0.02', '--pd-from', '0.015', '--pd-to', '0.04', '--pd-step', '0.0005',
+            '--periods', '100', '--record', '10', '--jobs', '2', '--quiet', '--csv', str(out)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND='Agg')
+    proc = subprocess.Popen(argv, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (out.exists() and len(_rows(out)) >= 1):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=120)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert 'Traceback' not in err and 'with --resume to complete it' in err
+    kept = int(err.split('interrupted: ')[1].split()[0])
+    assert 1 <= kept < 8 and len(_rows(out)) == kept
+
+
+
 def test_a_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
     """SIGKILL the command after two rows are on disk, ``--resume``, and compare with a run
     that was not interrupted."""

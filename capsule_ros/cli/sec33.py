@@ -70,6 +70,26 @@ def _settings(args):
                                 atol=args.atol)
 
 
+def _check_outputs(args, *options: str) -> None:
+    """Refuse, before any work, an output file that cannot be written (a directory, a
+    parent that is a file or not writable)."""
+    for option in options:
+        value = getattr(args, option.lstrip('-').replace('-', '_'), None)
+        if not value:
+            continue
+        path = Path(value)
+        if path.is_dir():
+            raise ParameterError(f'{option} {value}: is a directory')
+        parent = path.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent          # the first existing ancestor (parents are created)
+        if not parent.is_dir():
+            raise ParameterError(f'{option} {value}: {parent} is not a directory')
+        if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and
+                                                        not os.access(path, os.W_OK)):
+            raise ParameterError(f'{option} {value}: not writable')
+
+
 def _scheduler(args):
     from ..analysis.executors import parse_scheduler
     return parse_scheduler(args.scheduler) if args.scheduler else None
@@ -117,6 +137,7 @@ def cmd_bifurcation(args) -> int:
     grid = pd_grid(args.pd_from, args.pd_to, args.pd_step)
     check_workload(grid.size, settings)
     _scheduler(args)                        # a bad address is refused before any work
+    _check_outputs(args, '--csv', '--plot', '--portrait-plot', '--crossing-plot')
     fold = next_fold(params, settings.x0)
     print(f'fold x_b = {fold.x_b * 1e3:g} mm, h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm: '
           f'crossed when x_c > {crossed_position(params, fold) * 1e3:.3f} mm; '
@@ -255,9 +276,9 @@ def _row_cells(point, res: dict, error: str, paper_labels: bool, two_d: bool) ->
 
 def cmd_critical_force(args) -> int:
     from ..analysis.continuation import check_search
-    from ..analysis.executors import check_jobs, open_executor
+    from ..analysis.executors import check_jobs
     from ..analysis.sweep_csv import SweepCSV
-    from ..analysis.tasks import iter_sweep, map_tasks, studied_fold_index, vary_params
+    from ..analysis.tasks import map_tasks, studied_fold_index, vary_params
     from ..model.params import CapsuleParams
 
     if len(args.vary) > 2:
@@ -273,6 +294,7 @@ def cmd_critical_force(args) -> int:
     scheduler = _scheduler(args)
     if scheduler is None:
         check_jobs(args.jobs)
+    _check_outputs(args, '--csv', '--plot')
     index = studied_fold_index(flat, settings)
     corners = [[a[0], a[-1]] for _, a in axes]
     for c0 in corners[0]:                # refuse a bad range before starting workers
@@ -297,32 +319,51 @@ def cmd_critical_force(args) -> int:
     if not todo:
         print(f'{what}{resumed}: nothing to run', file=sys.stderr)
     else:
-        with open_executor(scheduler, args.jobs) as (ex, where), out.open():
-            print(f'{what}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '
-                  f'step {args.pd_step * 1e3:g} mN'
-                  + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
-                  + f', on {where}{resumed}', file=sys.stderr, flush=True)
-            bar = _Progress(len(todo), args.quiet)
-            try:
-                for done, fin in enumerate(iter_sweep(todo, ex), 1):
-                    res = fin.result
-                    error = fin.error or (res or {}).get('error', '')
-                    if res is None:
-                        res = {'critical': math.nan, 'crossed': False, 'label': 'none',
-                               'P_d_before': math.nan, 'n_runs': 0}
-                    out.append(_row_cells(fin.task.tag, res, error, args.paper_labels, two_d))
-                    crit = res['critical']
-                    txt = f'{crit * 1e3:.2f} mN' if math.isfinite(crit) else 'not crossed'
-                    at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(names, fin.task.tag))
-                    bar.update(f'[{done}/{len(todo)}] {at}: {txt}, before: {res["label"]} '
-                               f'({res.get("wall", 0.0):.1f} s, {time.perf_counter() - t0:.0f} s '
-                               f'total)' + (f' ERROR {error}' if error else ''), bool(error))
-            finally:
-                bar.close()
+        try:
+            _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0)
+        except KeyboardInterrupt:
+            out.close()
+            kept = sum(1 for t in tasks if out.done(t.tag))
+            print(f'interrupted: {kept} of {len(tasks)} points are in {out.path}; run the same '
+                  'command with --resume to complete it', file=sys.stderr)
+            return 130
     out.finish()
+    return _report(args, out, tasks, axes, names, two_d, settings, len(todo), t0)
+
+
+def _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0) -> None:
+    """Run ``todo`` where ``--scheduler``/``--jobs`` say, a row of ``out`` per finished point."""
+    from ..analysis.executors import open_executor
+    from ..analysis.tasks import iter_sweep
+    with open_executor(scheduler, args.jobs) as (ex, where), out.open():
+        print(f'{what}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '
+              f'step {args.pd_step * 1e3:g} mN'
+              + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
+              + f', on {where}{resumed}', file=sys.stderr, flush=True)
+        bar = _Progress(len(todo), args.quiet)
+        try:
+            for done, fin in enumerate(iter_sweep(todo, ex), 1):
+                res = fin.result
+                error = fin.error or (res or {}).get('error', '')
+                if res is None:
+                    res = {'critical': math.nan, 'crossed': False, 'label': 'none',
+                           'P_d_before': math.nan, 'n_runs': 0}
+                out.append(_row_cells(fin.task.tag, res, error, args.paper_labels, two_d))
+                crit = res['critical']
+                txt = f'{crit * 1e3:.2f} mN' if math.isfinite(crit) else 'not crossed'
+                at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(names, fin.task.tag))
+                bar.update(f'[{done}/{len(todo)}] {at}: {txt}, before: {res["label"]} '
+                           f'({res.get("wall", 0.0):.1f} s, {time.perf_counter() - t0:.0f} s '
+                           f'total)' + (f' ERROR {error}' if error else ''), bool(error))
+        finally:
+            bar.close()
+
+
+def _report(args, out, tasks, axes, names, two_d, settings, n_run, t0) -> int:
+    """Summary line and ``--plot`` from the finished CSV; 1 when every point failed."""
     rows = [out.rows.get(tuple(t.tag)) for t in tasks]
     n_err = sum(1 for r in rows if r is None or r['error'])
-    print(f'{len(tasks)} points ({len(todo)} run now) in {time.perf_counter() - t0:.1f} s; '
+    print(f'{len(tasks)} points ({n_run} run now) in {time.perf_counter() - t0:.1f} s; '
           f'wrote {out.path}' + (f'; {n_err} failed (see the error column)' if n_err else ''))
     if args.plot:
         from ..analysis.sec33_plots import plot_critical_force, plot_critical_map
