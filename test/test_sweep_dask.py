@@ -139,3 +139,52 @@ def test_bifurcation_runs_its_continuation_on_the_cluster(tmp_path):
     assert (tmp_path / 'here.csv').read_bytes() == (tmp_path / 'there.csv').read_bytes()
     assert _rows(tmp_path / 'here.csv')[-1]['crossed'] == '1'
     assert (tmp_path / 'x.png').stat().st_size > 1000   # drawn from the returned end states
+
+
+def test_a_cluster_started_with_the_dask_commands(tmp_path):
+    """``dask scheduler`` and ``dask worker`` processes (loopback), as a user starts them:
+    the tasks carry their parameters and the worker builds the maps in its own cache."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    from dask.distributed import Client
+    root = Path(__file__).resolve().parent.parent
+    dask_cmd = [sys.executable, '-m', 'distributed.cli.dask_scheduler']
+    worker_cmd = [sys.executable, '-m', 'distributed.cli.dask_worker']
+    sched_file = tmp_path / 'scheduler.json'
+    env = dict(os.environ, PYTHONPATH=str(root))    # the same capsule_ros everywhere
+    worker_env = dict(env, CAPSULE_ROS_CACHE=str(tmp_path / 'worker-cache'))
+    procs = [subprocess.Popen(dask_cmd + ['--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+                                          '--scheduler-file', str(sched_file)],
+                              env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists():
+            assert procs[0].poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        procs.append(subprocess.Popen(worker_cmd + ['--scheduler-file', str(sched_file),
+                                                    '--nthreads', '1', '--host', '127.0.0.1',
+                                                    '--no-dashboard'],
+                                      env=worker_env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL))
+        with Client(scheduler_file=str(sched_file), timeout=60) as client:
+            client.wait_for_workers(1, timeout=120)
+            address = client.scheduler.address
+        client_cache = tmp_path / 'client-cache'
+        os.environ['CAPSULE_ROS_CACHE'] = str(client_cache)   # the module fixture restores it
+        out = tmp_path / 'ext.csv'
+        assert _main('critical-force', '--vary', 'folds.height', '0.001', '0.0015', '0.00025',
+                     *QUICK, '--scheduler', address, '--csv', out) == 0
+        rows = _rows(out)
+        assert len(rows) == 3 and all(r['error'] == '' and r['crossed'] == '1' for r in rows)
+        assert len(list((tmp_path / 'worker-cache' / 'maps').glob('*.npz'))) == 3
+        assert not client_cache.exists()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
