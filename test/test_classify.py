@@ -147,9 +147,9 @@ def test_impacts_on_the_last_edge_belong_to_the_next_period():
 
 def test_one_motion_class_for_sweeps_and_recordings():
     """MotionClass carries how it was found (periods, mismatch) without changing what it is."""
-    from capsule_ros.analysis import motion, sweep
+    from capsule_ros.analysis import continuation, motion
 
-    assert motion.MotionClass is MotionClass and sweep.MotionClass is MotionClass
+    assert motion.MotionClass is MotionClass and continuation.MotionClass is MotionClass
     rng = np.random.default_rng(5)
     base = np.tile([0.05, -0.02], (21, 1))
     noisy = base + 1e-6 * rng.normal(size=base.shape)

@@ -56,7 +56,7 @@ def demo_summary(bag: Path, config: Path, out: Path, animate: bool = True) -> tu
     crossings: list[float | None] = []
     for k, fold in enumerate(params.folds):
         x_clear = crossed_position(params, fold)
-        hit = np.flatnonzero(x >= x_clear)
+        hit = np.flatnonzero(x > x_clear)   # model.folds.fold_crossed, on the samples
         crossings.append(float(t[hit[0]]) if hit.size else None)
         when = f'crossed at t = {t[hit[0]]:.2f} s' if hit.size else 'NOT crossed'
         lines.append(f'[demo] fold {k + 1} (x_b = {fold.x_b * 1e3:.2f} mm, h = {fold.h * 1e3:.2f} mm): {when} '

@@ -22,6 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..model.excitation import Excitation
+from ..model.folds import crossing_position
 from ..model.params import Fold, ParameterError
 from ..sim.contract import COIL_FORCE, FRONT_IMPACT_START, IMPACTS, REAR_IMPACT_START, STATE
 from .classify import MotionClass, classify, counts_per_period
@@ -46,9 +47,8 @@ def first_touch(t: np.ndarray, F_x: np.ndarray) -> float | None:
 
 # ------------------------------------------------------------------ folds crossed
 def _past_fold(x_c: np.ndarray, L: float, R: float, fold: Fold) -> np.ndarray:
-    """The "fold crossed" rule: the tail tip ``x_c - L - R`` is past the far edge ``x_b + w``."""
-    # TODO(lead): use model.folds (crossed_position / folds_crossed), the one rule
-    return x_c - L - R > fold.x_b + fold.w
+    """Samples past the fold, by the one rule of :mod:`capsule_ros.model.folds`."""
+    return x_c > crossing_position(fold, L, R)
 
 
 def fold_crossings(t: np.ndarray, x_c: np.ndarray, L: float, R: float,

@@ -27,12 +27,17 @@ from __future__ import annotations
 
 from .params import CapsuleParams, Fold, ParameterError
 
-__all__ = ['crossed_position', 'fold_crossed', 'folds_crossed', 'next_fold']
+__all__ = ['crossing_position', 'crossed_position', 'fold_crossed', 'folds_crossed', 'next_fold']
+
+
+def crossing_position(fold: Fold, L: float, R: float) -> float:
+    """``x_c`` [m] beyond which ``fold`` counts as crossed by a capsule of length ``L``, radius ``R``."""
+    return fold.x_b + fold.w + L + R
 
 
 def crossed_position(params: CapsuleParams, fold: Fold) -> float:
     """``x_c`` [m] beyond which ``fold`` counts as crossed: ``x_b + w + L + R``."""
-    return fold.x_b + fold.w + params.L + params.R
+    return crossing_position(fold, params.L, params.R)
 
 
 def fold_crossed(params: CapsuleParams, fold: Fold, x_c: float) -> bool:
