@@ -1,0 +1,228 @@
+"""The side-view geometry of one instant, to scale: the one place that draws the capsule and the wall.
+
+Everything is SI, in the ``intestine`` frame seen from the side: ``x`` forward,
+``z`` up (the paper's ``y``), the section through the capsule's axis (the
+paper's ``z = 0``).  The ROS markers (:mod:`capsule_ros.nodes.markers`) and the
+rendered animation (:mod:`capsule_ros.analysis.render`) both take their shapes
+from here; nothing else computes them.
+
+* The wall is eq. (1), :func:`capsule_ros.model.contact.fold_profile` -- the
+  same function the contact model integrates over.
+* The capsule (eqs. 3, 13): the tail-sphere centre is at
+  ``(x_c - L cos g, R - delta_max)``, the head-sphere centre at
+  ``(x_c, R + L sin g - delta_max)``, the axis points from tail to head along
+  ``(cos g, sin g)`` (``g > 0``: head up), the shell's centre of mass is the
+  middle of the axis (eq. 13).  In the side section the shell is a stadium:
+  two circles of radius ``R`` joined by the cylinder's two generatrices.
+* The tissue pressed down: the capsule's lower surface ``p(x)`` in this section
+  (eq. 3 at ``theta = 0``; the cylinder between the spheres), the overlap
+  ``delta(x) = max(0, f(x) - p(x))`` (eq. 4) and the tissue surface
+  ``min(f(x), p(x))``.
+* The inner mass: the 1-D model (eqs. 28-31) only fixes ``x_r = x_m - x_c``,
+  its displacement from the rest position (``x_r = 0`` at rest, where the rear
+  constraint ``g2 = 0`` touches).  It is drawn on the axis, with the rest
+  position at the shell's centre of mass, so that its horizontal distance from
+  the centre of mass is ``x_r``; the front constraint is engaged beyond
+  ``x_r = g1 cos g``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.contact import fold_profile
+from ..model.params import CapsuleParams
+
+__all__ = ['CapsulePose', 'Scene', 'capsule_pose', 'pitch_quaternion', 'wall_height', 'wall_samples',
+           'lower_surface', 'tissue_surface', 'penetration', 'outline', 'inner_mass_centre',
+           'inner_mass_box', 'inner_mass_size', 'tissue_window', 'scene']
+
+#: the inner mass drawn as a block: length along the axis / L, height / R
+INNER_MASS_LENGTH = 0.3
+INNER_MASS_HEIGHT = 1.0
+
+
+@dataclass(frozen=True)
+class CapsulePose:
+    """Where the shell is: head-sphere centre x_c, penetration delta_max, pitch gamma (g > 0 head up)."""
+
+    x_c: float
+    delta_max: float
+    gamma: float
+    R: float
+    L: float
+
+    @property
+    def axis(self) -> tuple[float, float]:
+        """Unit vector from the tail to the head."""
+        return math.cos(self.gamma), math.sin(self.gamma)
+
+    @property
+    def tail(self) -> tuple[float, float]:
+        """Tail-sphere centre (eq. 3)."""
+        return self.x_c - self.L * math.cos(self.gamma), self.R - self.delta_max
+
+    @property
+    def head(self) -> tuple[float, float]:
+        """Head-sphere centre (eq. 3)."""
+        return self.x_c, self.R + self.L * math.sin(self.gamma) - self.delta_max
+
+    @property
+    def com(self) -> tuple[float, float]:
+        """The shell's centre of mass, the middle of the axis (eq. 13)."""
+        return (self.x_c - 0.5 * self.L * math.cos(self.gamma),
+                self.R - self.delta_max + 0.5 * self.L * math.sin(self.gamma))
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """Smallest and largest x of the shell."""
+        tx, hx = self.tail[0], self.head[0]
+        return min(tx, hx) - self.R, max(tx, hx) + self.R
+
+
+def capsule_pose(params: CapsuleParams, x_c: float, delta_max: float, gamma: float) -> CapsulePose:
+    return CapsulePose(float(x_c), float(delta_max), float(gamma), params.R, params.L)
+
+
+def pitch_quaternion(gamma: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the pitch in the ROS frame (x forward, y left, z up): a turn about -y by gamma."""
+    return 0.0, -math.sin(0.5 * gamma), 0.0, math.cos(0.5 * gamma)
+
+
+def wall_height(params: CapsuleParams, x) -> np.ndarray:
+    """The undeformed wall z = f(x) of eq. (1), every fold of ``params``."""
+    return fold_profile(x, params)
+
+
+def wall_samples(params: CapsuleParams, x0: float, x1: float, per_fold: int = 48,
+                 step: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Points (x, f(x)) of the wall over [x0, x1]: the ends, every fold's edges and ``per_fold``
+    points across each fold (the flat wall between folds is straight: no points needed there
+    unless ``step`` asks for a uniform grid as well)."""
+    pts = [np.array([x0, x1], dtype=float)]
+    if step:
+        pts.append(np.arange(x0, x1, step))
+    for f in params.folds:
+        a, b = f.x_b - f.w, f.x_b + f.w
+        if b < x0 or a > x1:
+            continue
+        pts.append(np.linspace(a, b, per_fold + 1))
+    x = np.unique(np.concatenate(pts))
+    x = x[(x >= x0) & (x <= x1)]
+    return x, wall_height(params, x)
+
+
+def lower_surface(pose: CapsulePose, x) -> np.ndarray:
+    """The capsule's lowest point in the side section above each x (eq. 3, theta = 0); nan off the shell.
+
+    The stadium is convex, so its lower boundary is the lowest of the lower halves of the two
+    circles and the lower generatrix of the cylinder (which spans
+    ``[T_x + R sin g, H_x + R sin g]``).
+    """
+    x = np.asarray(x, dtype=float)
+    R = pose.R
+    c, s = pose.axis
+    (tx, tz), (hx, hz) = pose.tail, pose.head
+    low = np.full(x.shape, np.inf)
+    for cx, cz in ((tx, tz), (hx, hz)):
+        d2 = R * R - (x - cx) ** 2
+        inside = d2 >= 0.0
+        low = np.where(inside, np.minimum(low, cz - np.sqrt(np.where(inside, d2, 0.0))), low)
+    a, b = tx + R * s, hx + R * s
+    on = (x >= min(a, b)) & (x <= max(a, b))
+    line = tz + (x - tx) * (s / c) - R / c
+    low = np.where(on, np.minimum(low, line), low)
+    return np.where(np.isfinite(low), low, np.nan)
+
+
+def tissue_surface(params: CapsuleParams, pose: CapsulePose, x) -> np.ndarray:
+    """The tissue surface: the wall, pressed down to the capsule where they overlap, min(f, p)."""
+    f = wall_height(params, x)
+    p = lower_surface(pose, x)
+    return np.where(np.isnan(p), f, np.fmin(f, p))
+
+
+def penetration(params: CapsuleParams, pose: CapsulePose, x) -> np.ndarray:
+    """The overlap delta(x) = max(0, f(x) - p(x)) of eq. (4) in the side section (0 off the shell)."""
+    f = wall_height(params, x)
+    p = lower_surface(pose, x)
+    return np.where(np.isnan(p), 0.0, np.maximum(f - np.nan_to_num(p, nan=0.0), 0.0))
+
+
+def outline(pose: CapsulePose, n: int = 24) -> np.ndarray:
+    """Closed outline of the shell in the side section, (m, 2) points (x, z), counter-clockwise.
+
+    ``n`` points on each half circle: the head's front half from -90 to +90 degrees about the
+    axis, then the tail's back half; the straight edges join them.
+    """
+    g = pose.gamma
+    (tx, tz), (hx, hz) = pose.tail, pose.head
+    u = np.linspace(-0.5 * math.pi, 0.5 * math.pi, n)
+    head = np.column_stack((hx + pose.R * np.cos(g + u), hz + pose.R * np.sin(g + u)))
+    tail = np.column_stack((tx + pose.R * np.cos(g + math.pi + u), tz + pose.R * np.sin(g + math.pi + u)))
+    return np.vstack((head, tail, head[:1]))
+
+
+def inner_mass_centre(pose: CapsulePose, x_m: float) -> tuple[float, float]:
+    """Centre of the inner mass on the axis: the centre of mass moved by x_r = x_m - x_c in x."""
+    cx, cz = pose.com
+    c, s = pose.axis
+    along = (x_m - pose.x_c) / c
+    return cx + along * c, cz + along * s
+
+
+def inner_mass_size(params: CapsuleParams) -> tuple[float, float]:
+    """(length along the axis, height) of the block that stands for the inner mass."""
+    return INNER_MASS_LENGTH * params.L, INNER_MASS_HEIGHT * params.R
+
+
+def inner_mass_box(params: CapsuleParams, pose: CapsulePose, x_m: float) -> np.ndarray:
+    """Corners (5, 2) of the inner-mass block (closed), aligned with the axis."""
+    (mx, mz), (c, s) = inner_mass_centre(pose, x_m), pose.axis
+    a, b = inner_mass_size(params)
+    corners = np.array([(-a, -b), (a, -b), (a, b), (-a, b), (-a, -b)]) * 0.5
+    rot = np.array([[c, -s], [s, c]])
+    return corners @ rot.T + (mx, mz)
+
+
+def tissue_window(pose: CapsulePose, margin: float | None = None) -> tuple[float, float]:
+    """The x range under the shell (plus ``margin``, default R/4) where the tissue can be pressed."""
+    lo, hi = pose.extent
+    m = 0.25 * pose.R if margin is None else margin
+    return lo - m, hi + m
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One instant, everything a view draws (SI, x forward, z up)."""
+
+    pose: CapsulePose
+    outline: np.ndarray           #: (m, 2) shell outline
+    tissue_x: np.ndarray          #: x of the tissue samples under and around the shell
+    wall_z: np.ndarray            #: undeformed wall f(x) there
+    tissue_z: np.ndarray          #: pressed tissue surface min(f, p)
+    delta: np.ndarray             #: overlap f - tissue (eq. 4)
+    inner_mass: tuple[float, float]
+    inner_box: np.ndarray         #: (5, 2) inner-mass block
+    F_e: float                    #: excitation on the inner mass [N], along +x
+    F_resist: float               #: resisting force on the shell at its centre of mass [N], along x
+
+    @property
+    def com(self) -> tuple[float, float]:
+        return self.pose.com
+
+
+def scene(params: CapsuleParams, x_c: float, delta_max: float, gamma: float, x_m: float,
+          F_e: float = 0.0, F_resist: float = 0.0, n_tissue: int = 64, n_outline: int = 24) -> Scene:
+    """The :class:`Scene` of one state (values of ``capsule/state``)."""
+    pose = capsule_pose(params, x_c, delta_max, gamma)
+    lo, hi = tissue_window(pose)
+    x = np.linspace(lo, hi, n_tissue)
+    f = wall_height(params, x)
+    p = lower_surface(pose, x)
+    t = np.where(np.isnan(p), f, np.fmin(f, p))
+    return Scene(pose=pose, outline=outline(pose, n_outline), tissue_x=x, wall_z=f, tissue_z=t,
+                 delta=f - t, inner_mass=inner_mass_centre(pose, x_m),
+                 inner_box=inner_mass_box(params, pose, x_m), F_e=float(F_e), F_resist=float(F_resist))
