@@ -110,6 +110,10 @@ class Simulator(Node):
         rmap = load_map(params, self.model)
         self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
         self.core = SimCore(params, self.model, rmap, float(x0), float(rate))
+        # --- markers hook (issue 10): capsule/markers + intestine/folds, params marker_rate/marker_force_scale
+        from .markers import MarkerPublisher
+        self.markers = MarkerPublisher(self, params, float(x0))
+        # --- end markers hook
         self.schedule = ForceSchedule()
         self.schedule.reset(0 if self.sync else None)
 
@@ -407,6 +411,7 @@ class Simulator(Node):
                     _, params, model, rmap = self._physics_ready
                     self._physics_ready = None
                     self.core.swap(params, model, rmap)
+                    self.markers.set_params(params)   # markers hook (issue 10): new shapes, folds again
                     self.get_logger().info(f'new physical parameters in effect from t = {self.core.t_ns * 1e-9:.6f} s')
                 if buffer_empty and self._rate_req is not None:
                     self.core.set_rate(self._rate_req)
@@ -577,6 +582,7 @@ class Simulator(Node):
         # eq. (25) F_x, F_y; eq. (26): M is about -y, so torque.y = -M
         self.pub_wrench.publish(self.t_wrench.pack(sec, nsec, row[_I_FX], row[_I_FY], -row[_I_M]))
         self.pub_state.publish(self.t_state.pack(sec, nsec, *row))
+        self.markers.publish(t_ns, row)   # markers hook (issue 10): rate-limited to marker_rate
         if t_ns > self._clock_max_ns:
             self._clock_max_ns = t_ns
         self.pub_clock.publish(self.t_clock.pack(sec, nsec))

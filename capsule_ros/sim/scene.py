@@ -35,13 +35,22 @@ import numpy as np
 from ..model.contact import fold_profile
 from ..model.params import CapsuleParams
 
-__all__ = ['CapsulePose', 'Scene', 'capsule_pose', 'pitch_quaternion', 'wall_height', 'wall_samples',
+__all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'pitch_quaternion', 'wall_height', 'wall_samples',
            'lower_surface', 'tissue_surface', 'penetration', 'outline', 'inner_mass_centre',
            'inner_mass_box', 'inner_mass_size', 'tissue_window', 'scene']
 
 #: the inner mass drawn as a block: length along the axis / L, height / R
 INNER_MASS_LENGTH = 0.3
 INNER_MASS_HEIGHT = 1.0
+#: RGBA (0-1) of each part, the same in RViz/Foxglove and in the rendered animation
+COLORS = {
+    'shell': (0.16, 0.42, 0.78, 0.45),
+    'inner_mass': (0.95, 0.55, 0.10, 1.0),
+    'wall': (0.93, 0.62, 0.62, 1.0),
+    'tissue': (0.80, 0.10, 0.15, 1.0),
+    'F_e': (0.10, 0.62, 0.25, 1.0),
+    'F_resist': (0.50, 0.20, 0.65, 1.0),
+}
 
 
 @dataclass(frozen=True)
@@ -114,14 +123,8 @@ def wall_samples(params: CapsuleParams, x0: float, x1: float, per_fold: int = 48
     return x, wall_height(params, x)
 
 
-def lower_surface(pose: CapsulePose, x) -> np.ndarray:
-    """The capsule's lowest point in the side section above each x (eq. 3, theta = 0); nan off the shell.
-
-    The stadium is convex, so its lower boundary is the lowest of the lower halves of the two
-    circles and the lower generatrix of the cylinder (which spans
-    ``[T_x + R sin g, H_x + R sin g]``).
-    """
-    x = np.asarray(x, dtype=float)
+def _lower_or_inf(pose: CapsulePose, x: np.ndarray) -> np.ndarray:
+    """:func:`lower_surface` with +inf off the shell."""
     R = pose.R
     c, s = pose.axis
     (tx, tz), (hx, hz) = pose.tail, pose.head
@@ -129,26 +132,34 @@ def lower_surface(pose: CapsulePose, x) -> np.ndarray:
     for cx, cz in ((tx, tz), (hx, hz)):
         d2 = R * R - (x - cx) ** 2
         inside = d2 >= 0.0
-        low = np.where(inside, np.minimum(low, cz - np.sqrt(np.where(inside, d2, 0.0))), low)
+        np.minimum(low, cz - np.sqrt(np.maximum(d2, 0.0)), out=low, where=inside)
     a, b = tx + R * s, hx + R * s
     on = (x >= min(a, b)) & (x <= max(a, b))
-    line = tz + (x - tx) * (s / c) - R / c
-    low = np.where(on, np.minimum(low, line), low)
+    np.minimum(low, tz + (x - tx) * (s / c) - R / c, out=low, where=on)
+    return low
+
+
+def lower_surface(pose: CapsulePose, x) -> np.ndarray:
+    """The capsule's lowest point in the side section above each x (eq. 3, theta = 0); nan off the shell.
+
+    The stadium is convex, so its lower boundary is the lowest of the lower halves of the two
+    circles and the lower generatrix of the cylinder (which spans
+    ``[T_x + R sin g, H_x + R sin g]``).
+    """
+    low = _lower_or_inf(pose, np.asarray(x, dtype=float))
     return np.where(np.isfinite(low), low, np.nan)
 
 
 def tissue_surface(params: CapsuleParams, pose: CapsulePose, x) -> np.ndarray:
     """The tissue surface: the wall, pressed down to the capsule where they overlap, min(f, p)."""
-    f = wall_height(params, x)
-    p = lower_surface(pose, x)
-    return np.where(np.isnan(p), f, np.fmin(f, p))
+    x = np.asarray(x, dtype=float)
+    return np.minimum(wall_height(params, x), _lower_or_inf(pose, x))
 
 
 def penetration(params: CapsuleParams, pose: CapsulePose, x) -> np.ndarray:
     """The overlap delta(x) = max(0, f(x) - p(x)) of eq. (4) in the side section (0 off the shell)."""
-    f = wall_height(params, x)
-    p = lower_surface(pose, x)
-    return np.where(np.isnan(p), 0.0, np.maximum(f - np.nan_to_num(p, nan=0.0), 0.0))
+    x = np.asarray(x, dtype=float)
+    return np.maximum(wall_height(params, x) - _lower_or_inf(pose, x), 0.0)
 
 
 def outline(pose: CapsulePose, n: int = 24) -> np.ndarray:
@@ -221,8 +232,7 @@ def scene(params: CapsuleParams, x_c: float, delta_max: float, gamma: float, x_m
     lo, hi = tissue_window(pose)
     x = np.linspace(lo, hi, n_tissue)
     f = wall_height(params, x)
-    p = lower_surface(pose, x)
-    t = np.where(np.isnan(p), f, np.fmin(f, p))
+    t = np.minimum(f, _lower_or_inf(pose, x))
     return Scene(pose=pose, outline=outline(pose, n_outline), tissue_x=x, wall_z=f, tissue_z=t,
                  delta=f - t, inner_mass=inner_mass_centre(pose, x_m),
                  inner_box=inner_mass_box(params, pose, x_m), F_e=float(F_e), F_resist=float(F_resist))
