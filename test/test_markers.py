@@ -103,7 +103,7 @@ def test_markers_follow_the_pose_and_the_model_geometry(launch, probe):
         row, ps = states[t], poses[t]
         m = by_ns(msg)
         assert set(m) == {('capsule', 0), ('capsule', 1), ('capsule', 2), ('inner_mass', 0), ('tissue', 0),
-                          ('forces', 0), ('forces', 1), ('folds', 0), ('folds', 1)}
+                          ('forces', 0), ('forces', 1), ('folds', 0)}
         for marker in msg.markers:
             assert marker.header.frame_id == WORLD_FRAME and stamp_ns(marker) == t
         # the shell at capsule/pose, including the pitch

@@ -18,11 +18,11 @@ namespace      markers
                TRIANGLE_LIST: the same surface as a band across y
 =============  ===================================================================
 
-``capsule/markers`` carries all of them every ``1 / marker_rate`` s of
-simulation time (so any instant of a recording shows the whole scene);
-``intestine/folds`` carries the ``folds`` namespace alone, transient-local (a
-late subscriber gets it), published once and again when the fold parameters
-change.  The pose of the ``capsule`` CYLINDER is the one of ``capsule/pose``
+``capsule/markers`` carries all but the band every ``1 / marker_rate`` s of
+simulation time (so any instant of a recording shows the whole scene, the wall
+as a line); ``intestine/folds`` carries the ``folds`` namespace (line and band),
+transient-local (a late subscriber gets it), published once and again when the
+fold parameters change.  The pose of the ``capsule`` CYLINDER is the one of ``capsule/pose``
 (centre of mass, eq. 13) with the cylinder's z axis turned onto the capsule's
 axis.
 
@@ -160,7 +160,7 @@ class MarkerTemplate:
         folds = [profile, band]
 
         stamp_fields = []
-        for k in range(len(dyn) + len(folds)):
+        for k in range(len(dyn) + 1):
             stamp_fields += [(f'markers[{k}].header.stamp.sec', 'i'), (f'markers[{k}].header.stamp.nanosec', 'I')]
         pose_fields = []
         for k in range(4):   # cylinder, spheres, inner mass: position x, z and orientation y, w
@@ -172,12 +172,13 @@ class MarkerTemplate:
         for k in (5, 6):
             for i in (0, 1):
                 point_fields += [(f'markers[{k}].points[{i}].x', 'd'), (f'markers[{k}].points[{i}].z', 'd')]
-        self.markers = _Template(MarkerArray(markers=dyn + folds), stamp_fields + pose_fields + point_fields)
+        # capsule/markers carries the wall profile (a line); the band only goes on intestine/folds
+        self.markers = _Template(MarkerArray(markers=dyn + [profile]), stamp_fields + pose_fields + point_fields)
         fold_stamps = []
         for k in range(len(folds)):
             fold_stamps += [(f'markers[{k}].header.stamp.sec', 'i'), (f'markers[{k}].header.stamp.nanosec', 'I')]
         self.folds = _Template(MarkerArray(markers=folds), fold_stamps)
-        self._n_stamps = len(dyn) + len(folds)
+        self._n_stamps = len(dyn) + 1
 
     def values(self, row: Sequence[float], force_scale: float) -> list[float]:
         """Pose and point values of the per-tick markers for one ``capsule/state`` row."""
