@@ -10,12 +10,12 @@ import sys
 from typing import Sequence
 
 from ..model.params import ParameterError
-from . import analyze, model, run, sec33
+from . import analyze, model, render, run, sec33
 
 __all__ = ['build_parser', 'main']
 
 #: the subcommand modules, in the order of ``capsule-ros --help``
-COMMAND_MODULES = (model, sec33, analyze, run)
+COMMAND_MODULES = (model, sec33, analyze, render, run)
 
 
 def build_parser() -> argparse.ArgumentParser:

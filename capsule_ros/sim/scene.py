@@ -40,8 +40,8 @@ __all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'pitch_quaternion',
            'inner_mass_box', 'inner_mass_size', 'tissue_window', 'scene']
 
 #: the inner mass drawn as a block: length along the axis / L, height / R
-INNER_MASS_LENGTH = 0.3
-INNER_MASS_HEIGHT = 1.0
+INNER_MASS_LENGTH = 0.25
+INNER_MASS_HEIGHT = 0.8
 #: RGBA (0-1) of each part, the same in RViz/Foxglove and in the rendered animation
 COLORS = {
     'shell': (0.16, 0.42, 0.78, 0.45),
