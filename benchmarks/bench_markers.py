@@ -1,20 +1,24 @@
 """Do the markers slow the simulator?  Real-time factor as fast as possible, markers off and on.
 
-    .venv/bin/python benchmarks/bench_markers.py [--sim-seconds 30] [--cycles 4]
+    .venv/bin/python benchmarks/bench_markers.py [--sim-seconds 60] [--cycles 4]
 
 Simulator + coil driver as real processes (own ROS domain: $CAPSULE_ROS_DOMAIN_RANGE),
 ``real_time_factor 0``, ``end_time`` S, the default 25 mN / 20 Hz excitation, all per-tick topics
 at 1 kHz.  Each cycle runs three settings one after the other, so that the machine's load drifts
 over all alike: ``marker_rate 0`` (off); ``marker_rate 30`` (the default) with nobody
 subscribed; ``marker_rate 30`` with a client in this process subscribed to ``capsule/markers``
-(raw, counted), so the markers really cross DDS.  Also prints the in-process cost of building
-one MarkerArray (template pack).
+(raw, counted), so the markers really cross DDS.  Besides the wall-clock real-time factor (which
+swings with whatever else the machine runs), the simulator's own CPU time (user + sys, from
+``getrusage`` of the reaped child) per simulated second, less the start-up (a run of 1 ms), is
+compared: that is what the markers cost it.  Also measured in this process: the
+cost of one publication as the simulator makes it (geometry, template pack, publish).
 """
 from __future__ import annotations
 
 import argparse
 import os
 import platform
+import resource
 import statistics
 import sys
 import tempfile
@@ -86,21 +90,29 @@ def run_once(tmp: Path, sim_seconds: float, rate: float, subscribed: bool, k: in
         'real_time_factor': 0.0, 'end_time': sim_seconds, 'marker_rate': rate}), tmp / f'run{k}', env, cwd=REPO)
     drv = NodeProcess.node('coil_driver', param_args('coil_driver', CONFIG, {'amplitude': 0.025}),
                            tmp / f'run{k}', env, cwd=REPO)
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
-        sim.wait(timeout=900)
+        sim.wait(timeout=900)      # reaps the simulator alone: its CPU time lands in RUSAGE_CHILDREN
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     finally:
         drv.stop()
         sim.stop()
         if counter is not None:
             time.sleep(0.5)   # the last markers in flight
             counter.close()
-    out = sim_stats(sim.output())
+    out = sim_stats(sim.output()) if sim_seconds >= 0.1 else {}
+    out['cpu'] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     out.update(markers=counter.count if counter else 0,
                marker_kB=counter.bytes / max(counter.count, 1) / 1e3 if counter else 0.0)
     return out
 
 
-def pack_cost(n: int = 3000) -> float:
+def publication_cost(n: int = 2000) -> tuple[float, float]:
+    """Median us of one capsule/markers publication as the simulator makes it (geometry + template
+    pack + rclpy publish of the bytes), with nobody subscribed and with a subscriber."""
+    import rclpy
+    from visualization_msgs.msg import MarkerArray
+
     from capsule_ros.model.params import TABLE1
     from capsule_ros.nodes.markers import MarkerTemplate
     from capsule_ros.sim.contract import STATE_NAMES
@@ -108,43 +120,72 @@ def pack_cost(n: int = 3000) -> float:
     row = [0.0] * len(STATE_NAMES)
     for name, v in dict(x_c=0.012, x_m=0.0124, F_e=0.02, F_resist=-0.01, delta_max=6e-5, gamma=0.1).items():
         row[STATE_NAMES.index(name)] = v
-    times = []
-    for i in range(n):
-        t0 = time.perf_counter()
-        tpl.pack(i * 1_000_000, row, 0.5)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    node = rclpy.create_node('bench_markers_pub', context=ctx)
+    pub = node.create_publisher(MarkerArray, 'capsule/markers', 10)
+    out = []
+    try:
+        for subscribed in (False, True):
+            counter = MarkerCounter() if subscribed else None
+            if counter is not None:
+                t_end = time.monotonic() + 10
+                while pub.get_subscription_count() == 0 and time.monotonic() < t_end:
+                    time.sleep(0.05)
+            times = []
+            for i in range(n):
+                t0 = time.perf_counter()
+                pub.publish(tpl.pack(i * 1_000_000, row, 0.5))
+                times.append(time.perf_counter() - t0)
+                if subscribed and i % 50 == 0:
+                    time.sleep(0.002)   # let the subscriber keep up, as at 30 Hz it would
+            out.append(statistics.median(times) * 1e6)
+            if counter is not None:
+                counter.close()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return out[0], out[1]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--sim-seconds', type=float, default=30.0)
+    ap.add_argument('--sim-seconds', type=float, default=60.0)
     ap.add_argument('--cycles', type=int, default=4)
     args = ap.parse_args()
     print(f'machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, '
           f'load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID={DOMAIN}', flush=True)
-    us = pack_cost()
-    print(f'[in-process] one capsule/markers MarkerArray (geometry + template pack): {us:.1f} us median; '
-          f'at 30 Hz that is {30 * us / 1e3:.2f} ms per simulated second', flush=True)
+    alone, with_sub = publication_cost()
+    print(f'[in-process] one capsule/markers publication (geometry + template pack + publish): {alone:.1f} us '
+          f'median, {with_sub:.1f} us with a subscriber; at 30 Hz: {30 * alone / 1e3:.2f} / '
+          f'{30 * with_sub / 1e3:.2f} ms per simulated second', flush=True)
     modes = (('off', 0.0, False), ('on, not subscribed', 30.0, False), ('on, subscribed', 30.0, True))
     runs: dict[str, list[dict[str, float]]] = {m[0]: [] for m in modes}
     with tempfile.TemporaryDirectory(prefix='bench_markers_') as tmp:
+        startup = statistics.median(run_once(Path(tmp), 0.001, 0.0, False, -j)['cpu'] for j in range(1, 4))
+        print(f'[start-up] simulator CPU time of a 1 ms run (imports, map, first ticks): {startup:.2f} s', flush=True)
         k = 0
         for _ in range(args.cycles):
             for name, rate, subscribed in modes:
                 r = run_once(Path(tmp), args.sim_seconds, rate, subscribed, k)
+                r['cpu_per_s'] = (r['cpu'] - startup) / r['sim_time']
                 k += 1
                 runs[name].append(r)
                 extra = f'; markers received {r["markers"]} ({r["marker_kB"]:.1f} kB each)' if subscribed else ''
                 print(f'[run {k}] markers {name}: {r["sim_time"]:.1f} s sim in {r["wall"]:.2f} s wall -> '
-                      f'real-time factor {r["rtf"]:.2f}{extra}', flush=True)
-    off = [r['rtf'] for r in runs['off']]
-    print(f'[result] median real-time factor, markers off: {statistics.median(off):.2f}', flush=True)
+                      f'real-time factor {r["rtf"]:.2f}; simulator CPU {r["cpu"]:.2f} s = '
+                      f'{r["cpu_per_s"] * 1e3:.1f} ms per simulated s{extra}', flush=True)
+    med = {name: (statistics.median(r['rtf'] for r in rs), statistics.median(r['cpu_per_s'] for r in rs))
+           for name, rs in runs.items()}
+    rtf0, cpu0 = med['off']
+    print(f'[result] markers off: median real-time factor {rtf0:.2f}, simulator CPU {cpu0 * 1e3:.1f} ms '
+          'per simulated s', flush=True)
     for name, _, _ in modes[1:]:
-        on = [r['rtf'] for r in runs[name]]
-        print(f'[result] markers {name}: median {statistics.median(on):.2f}, ratio to off '
-              f'{statistics.median(on) / statistics.median(off):.3f} (per cycle: '
-              + ', '.join(f'{b / a:.3f}' for a, b in zip(off, on)) + ')', flush=True)
+        rtf, cpu = med[name]
+        print(f'[result] markers {name}: median real-time factor {rtf:.2f} (x{rtf / rtf0:.3f}); simulator CPU '
+              f'{cpu * 1e3:.1f} ms per simulated s (x{cpu / cpu0:.3f}, {(cpu - cpu0) * 1e3:+.1f} ms); per cycle '
+              'CPU ratio ' + ', '.join(f'{b["cpu_per_s"] / a["cpu_per_s"]:.3f}'
+                                       for a, b in zip(runs['off'], runs[name])), flush=True)
     print(f'load average at the end: {os.getloadavg()[0]:.2f}')
     return 0
 

@@ -121,7 +121,11 @@ def test_gif_has_the_frames_the_arguments_imply(run_bag, tmp_path):
     with Image.open(out) as im:
         assert im.n_frames == n
         assert im.size == (800, 500)
-        assert im.info['duration'] == pytest.approx(50, abs=10)
+        durations = []
+        for j in range(im.n_frames):
+            im.seek(j)
+            durations.append(im.info['duration'])
+        assert sum(durations) == pytest.approx(1000 * n / 20, abs=10), 'the video lasts n / fps'
         # the capsule in a frame read back from the file: its head at x_c + R
         anim_settings = RenderSettings(fps=20, speed=0.1, t_from=0.1, t_to=0.3)
         rec = load_recording(run_bag)

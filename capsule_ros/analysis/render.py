@@ -389,16 +389,35 @@ def _palette_image(first: np.ndarray):
 
 
 def write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
-    from PIL import Image
+    """Stream the frames into a looping GIF with one palette (memory stays one frame, any length).
+
+    Pillow's ``save_all`` keeps every frame in memory (and merges identical ones); its
+    ``GifImagePlugin.getheader``/``getdata`` write a header once and then frame by frame.
+    """
+    from PIL import GifImagePlugin, Image
     it = iter(frames)
     first = next(it)
     pal = _palette_image(first)
-    images = [Image.fromarray(first).quantize(palette=pal, dither=Image.Dither.NONE)]
-    for f in it:
-        images.append(Image.fromarray(f).quantize(palette=pal, dither=Image.Dither.NONE))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0,
-                   optimize=False, disposal=1)
-    return len(images)
+
+    def duration(k: int) -> int:
+        """GIF counts in 1/100 s: frame k lasts from round(k * 100 / fps) to the next, so that the
+        video keeps its length at any fps (30 fps: 30, 40, 30 ms ...)."""
+        return 10 * (round((k + 1) * 100 / fps) - round(k * 100 / fps))
+
+    n = 0
+    with open(path, 'wb') as fh:
+        im = Image.fromarray(first).quantize(palette=pal, dither=Image.Dither.NONE)
+        header, _ = GifImagePlugin.getheader(im, info={'loop': 0, 'duration': duration(0)})
+        for chunk in header:
+            fh.write(chunk)
+        while im is not None:
+            for chunk in GifImagePlugin.getdata(im, duration=duration(n)):
+                fh.write(chunk)
+            n += 1
+            f = next(it, None)
+            im = None if f is None else Image.fromarray(f).quantize(palette=pal, dither=Image.Dither.NONE)
+        fh.write(b';')
+    return n
 
 
 def write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float, size: tuple[int, int]) -> int:
