@@ -374,7 +374,7 @@ class Animation:
 
 # ---------------------------------------------------------------------- writing
 def _palette_image(first: np.ndarray):
-    """A 256-colour palette from the first frame and every named colour (and its tints)."""
+    """A palette of 255 colours (index 255 stays free) from the first frame and every named colour."""
     from PIL import Image
     swatch = []
     for r, g, b, _ in sc.COLORS.values():
@@ -384,38 +384,66 @@ def _palette_image(first: np.ndarray):
     w = first.shape[1]
     pad = np.full((strip.shape[0], w, 3), 255, dtype=np.uint8)
     pad[:, :min(w, strip.shape[1])] = strip[:, :w]
-    return Image.fromarray(np.vstack([first, pad])).quantize(colors=256, method=Image.Quantize.MEDIANCUT,
+    return Image.fromarray(np.vstack([first, pad])).quantize(colors=255, method=Image.Quantize.MEDIANCUT,
                                                                dither=Image.Dither.NONE)
+
+
+#: palette index of "unchanged since the previous frame" in the GIF's delta frames
+_KEEP = 255
 
 
 def write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
     """Stream the frames into a looping GIF with one palette (memory stays one frame, any length).
 
-    Pillow's ``save_all`` keeps every frame in memory (and merges identical ones); its
-    ``GifImagePlugin.getheader``/``getdata`` write a header once and then frame by frame.
+    Pillow's ``save_all`` keeps every frame in memory; its ``GifImagePlugin.getheader`` and
+    ``getdata`` write the header once and then frame by frame.  After the first, a frame holds
+    only the box of pixels that changed, the unchanged ones in it transparent (they compress to
+    nearly nothing) over the previous frame, which stays (disposal 1).
     """
     from PIL import GifImagePlugin, Image
     it = iter(frames)
     first = next(it)
     pal = _palette_image(first)
+    colours = (pal.getpalette() or [])[:3 * 255]
+    colours += [0] * (3 * 256 - len(colours))
 
     def duration(k: int) -> int:
         """GIF counts in 1/100 s: frame k lasts from round(k * 100 / fps) to the next, so that the
         video keeps its length at any fps (30 fps: 30, 40, 30 ms ...)."""
         return 10 * (round((k + 1) * 100 / fps) - round(k * 100 / fps))
 
+    def indexed(rgb: np.ndarray) -> np.ndarray:
+        return np.asarray(Image.fromarray(rgb).quantize(palette=pal, dither=Image.Dither.NONE))
+
+    def image(idx: np.ndarray):
+        im = Image.fromarray(idx, mode='P')
+        im.putpalette(colours)
+        return im
+
     n = 0
     with open(path, 'wb') as fh:
-        im = Image.fromarray(first).quantize(palette=pal, dither=Image.Dither.NONE)
+        prev = indexed(first)
+        im = image(prev)
         header, _ = GifImagePlugin.getheader(im, info={'loop': 0, 'duration': duration(0)})
         for chunk in header:
             fh.write(chunk)
-        while im is not None:
-            for chunk in GifImagePlugin.getdata(im, duration=duration(n)):
+        for chunk in GifImagePlugin.getdata(im, duration=duration(0), disposal=1):
+            fh.write(chunk)
+        n = 1
+        for f in it:
+            idx = indexed(f)
+            changed = idx != prev
+            rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+            if rows.size:
+                r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+            else:
+                r0, r1, c0, c1 = 0, 1, 0, 1
+            box = np.where(changed[r0:r1, c0:c1], idx[r0:r1, c0:c1], _KEEP).astype(np.uint8)
+            for chunk in GifImagePlugin.getdata(image(box), offset=(int(c0), int(r0)), duration=duration(n),
+                                                disposal=1, transparency=_KEEP):
                 fh.write(chunk)
+            prev = idx
             n += 1
-            f = next(it, None)
-            im = None if f is None else Image.fromarray(f).quantize(palette=pal, dither=Image.Dither.NONE)
         fh.write(b';')
     return n
 
