@@ -134,11 +134,9 @@ class Animation:
         axp = fig.add_axes((left, 0.35, right - left, 0.07))
         axc = fig.add_axes((left, 0.075, right - left, 0.19))
         self.ax, self.axp, self.axc = ax, axp, axc
-        anim = []
 
         def moving(artist):
             artist.set_animated(True)
-            anim.append(artist)
             return artist
 
         # --- the side view (mm), the same scale in x and z: its width follows from the axes' shape
@@ -157,25 +155,21 @@ class Animation:
                      f'(centre of mass), 1 mN = {self.force_scale:g} mm', fontsize=7.5, loc='right', color='0.3')
         ax.axhline(-p.H * MM, color='0.55', lw=0.8, zorder=2)
         xa = blended_transform_factory(ax.transData, ax.transAxes)
-        (self.grid,) = ax.plot([], [], color='0.88', lw=0.6, transform=xa, zorder=0)
-        self.wall_fill = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('wall', 0.55), lw=0,
-                                        zorder=1))
-        (self.wall_line,) = ax.plot([], [], color=_rgb('wall', 1.0), lw=1.2, zorder=2)
-        self.pressed = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('tissue'), lw=0, zorder=6))
+        self.grid = moving(ax.plot([], [], color='0.88', lw=0.6, transform=xa)[0])
+        self.wall_fill = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('wall', 0.55), lw=0))
+        self.wall_line = moving(ax.plot([], [], color=_rgb('wall', 1.0), lw=1.2)[0])
         self.shell = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('shell', 0.35),
-                                    edgecolor=_rgb('shell', 1.0), lw=1.4, zorder=4))
-        (self.axis_line,) = ax.plot([], [], color=_rgb('shell', 1.0), lw=0.6, ls=':', zorder=4)
+                                    edgecolor=_rgb('shell', 1.0), lw=1.4))
+        self.axis_line = moving(ax.plot([], [], color=_rgb('shell', 1.0), lw=0.6, ls=':')[0])
         self.mass = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('inner_mass'),
-                                   edgecolor='0.25', lw=0.6, zorder=5))
-        for patch in (self.wall_fill, self.pressed, self.shell, self.mass):
+                                   edgecolor='0.25', lw=0.6))
+        self.pressed = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('tissue'), lw=0))
+        for patch in (self.wall_fill, self.shell, self.mass, self.pressed):
             ax.add_patch(patch)
-        anim[1:1] = [moving(self.grid)]
-        anim.insert(2, moving(self.wall_line))
-        moving(self.axis_line)
         self.arrows = {}
         for name in ('F_e', 'F_resist'):
             a = moving(FancyArrowPatch((0, 0), (1, 0), arrowstyle='-|>', mutation_scale=9, lw=1.6,
-                                       color=_rgb(name), zorder=7))
+                                       color=_rgb(name)))
             ax.add_patch(a)
             self.arrows[name] = a
         # the label: its words in the background, only the numbers drawn per frame (monospace, so
@@ -183,8 +177,8 @@ class Animation:
         ax.text(0.005, 0.97, self._label(None, self.t_decimals), transform=ax.transAxes, va='top', fontsize=9,
                 family='monospace', zorder=8)
         self.label = moving(ax.text(0.005, 0.97, '', transform=ax.transAxes, va='top', fontsize=9,
-                                    family='monospace', zorder=8))
-        self.flash = moving(ax.text(0, 0, '', fontsize=8, color='0.15', ha='center', zorder=8))
+                                    family='monospace'))
+        self.flash = moving(ax.text(0, 0, '', fontsize=8, color='0.15', ha='center'))
 
         # --- overlap strip (um), x in world mm like the view; its x ticks are drawn per frame
         pen_max = self._max_penetration()
@@ -196,8 +190,7 @@ class Animation:
         self.pen_fill = moving(Polygon(np.zeros((3, 2)), closed=True, facecolor=_rgb('tissue', 0.8), lw=0))
         axp.add_patch(self.pen_fill)
         pa = blended_transform_factory(axp.transData, axp.transAxes)
-        (self.tick_marks,) = axp.plot([], [], color='k', lw=0.8, transform=pa, clip_on=False)
-        moving(self.tick_marks)
+        self.tick_marks = moving(axp.plot([], [], color='k', lw=0.8, transform=pa, clip_on=False)[0])
         self.tick_labels = [moving(axp.text(0, -0.12, '', transform=pa, ha='center', va='top', fontsize=7,
                                             clip_on=False)) for _ in range(self.N_TICKS)]
         step = _nice(self.view_w * MM / 7)
@@ -224,7 +217,10 @@ class Animation:
         span = self.times[-1] - self.times[0] if self.times.size > 1 else 0.0
         #: the chart shows this much time per page: at least 30 frames' worth, at most the whole range
         self.chart_w = max(min(span, max(1.0, 30 * settings.speed / settings.fps)), 1e-3)
-        self.animated = anim
+        #: what is drawn per frame, in this order (bottom to top)
+        self.animated = [self.grid, self.wall_fill, self.wall_line, self.shell, self.axis_line, self.mass,
+                         self.pressed, *self.arrows.values(), self.label, self.flash, self.pen_fill,
+                         self.tick_marks, *self.tick_labels, self.cursor]
         self._view: float | None = None
         self.views = self._plan_views()
         self._chart: int | None = None
