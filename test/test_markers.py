@@ -192,3 +192,42 @@ def test_folds_reach_a_late_subscriber_and_follow_parameter_changes(launch, prob
     assert max(mk.snapshot()) <= t_off + 40_000_000
     bad = probe.set_parameters('capsule_simulator', {'marker_rate': -1.0})
     assert not bad[0].successful
+
+
+def test_a_recording_holds_the_markers_and_renders(tmp_path):
+    """The launcher's recording (simulator + coil driver + recorder): every capsule/markers of the
+    run and intestine/folds, read back with rosbags; then ``capsule-ros render`` of it."""
+    import os
+    import subprocess
+    import sys
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from conftest import DEFAULT_CONFIG, DOMAIN_ID, REPO, ros_env
+
+    end = 0.5
+    bag = tmp_path / 'run.mcap'
+    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.03', '--duty-cycle', '0.3', '--rtf', '0',
+           '--duration', str(end), '--record', str(bag), '--domain-id', str(DOMAIN_ID),
+           '--log-dir', str(tmp_path / 'logs'), '--timeout', '150', '--config', str(DEFAULT_CONFIG)]
+    proc = subprocess.run(cmd, cwd=str(REPO), env=ros_env(), capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    got: dict[str, list] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic in ('/' + MARKERS, '/' + FOLDS):
+                got.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    period = round(NS / DEFAULT_RATE)
+    want = [math.ceil(k * period / 1_000_000) * 1_000_000 for k in range(int(end * DEFAULT_RATE) + 1)]
+    assert [stamp_ns(m.markers[0]) for m in got['/' + MARKERS]] == want, 'every capsule/markers of the run'
+    (folds,) = got['/' + FOLDS]
+    assert [(m.ns, m.id) for m in folds.markers] == [('folds', 0), ('folds', 1)]
+    env = dict(os.environ, PYTHONPATH=str(REPO), MPLBACKEND='Agg')
+    out = tmp_path / 'run.mp4'
+    res = subprocess.run([sys.executable, '-m', 'capsule_ros.cli', 'render', str(bag), '--out', str(out),
+                          '--speed', '0.1', '--fps', '10', '--quiet'], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    import imageio_ffmpeg
+    assert imageio_ffmpeg.count_frames_and_secs(str(out))[0] == int(end / 0.01 + 1e-9) + 1

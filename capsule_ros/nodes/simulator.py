@@ -104,16 +104,17 @@ class Simulator(Node):
         self._ready = True
         self._clock_max_ns = -1     # latest /clock published since start or the last reset
         self._init_io()
+        # --- markers hook (issue 10): capsule/markers + intestine/folds, params marker_rate/marker_force_scale;
+        # made with the other publishers (before the map loads) so that a recorder finds them at once
+        from .markers import MarkerPublisher
+        self.markers = MarkerPublisher(self, params, float(x0))
+        # --- end markers hook
         if not self.wait_recorder:   # time zero at once; the dynamics (numba) load below takes a while
             self._publish_clock(0)
         t0 = time.perf_counter()
         rmap = load_map(params, self.model)
         self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
         self.core = SimCore(params, self.model, rmap, float(x0), float(rate))
-        # --- markers hook (issue 10): capsule/markers + intestine/folds, params marker_rate/marker_force_scale
-        from .markers import MarkerPublisher
-        self.markers = MarkerPublisher(self, params, float(x0))
-        # --- end markers hook
         self.schedule = ForceSchedule()
         self.schedule.reset(0 if self.sync else None)
 
@@ -226,7 +227,8 @@ class Simulator(Node):
     def _recorder_ready(self) -> bool:
         if self.count_publishers('capsule_recorder/progress') == 0:
             return False
-        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state)
+        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state,
+                self.markers.pub)   # markers hook (issue 10): the recorder records the markers too
         if all(p.get_subscription_count() > 0 for p in pubs):
             return True
         first = getattr(self, '_recorder_first_seen', None)
