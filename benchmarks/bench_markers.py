@@ -1,6 +1,6 @@
 """Do the markers slow the simulator?  Real-time factor as fast as possible, markers off and on.
 
-    .venv/bin/python benchmarks/bench_markers.py [--sim-seconds 60] [--cycles 4]
+    .venv/bin/python benchmarks/bench_markers.py [--sim-seconds 60] [--cycles 4] [--recorded-cycles 4]
 
 Simulator + coil driver as real processes (own ROS domain: $CAPSULE_ROS_DOMAIN_RANGE),
 ``real_time_factor 0``, ``end_time`` S, the default 25 mN / 20 Hz excitation, all per-tick topics
@@ -10,7 +10,9 @@ subscribed; ``marker_rate 30`` with a client in this process subscribed to ``cap
 (raw, counted), so the markers really cross DDS.  Besides the wall-clock real-time factor (which
 swings with whatever else the machine runs), the simulator's own CPU time (user + sys, from
 ``getrusage`` of the reaped child) per simulated second, less the start-up (a run of 1 ms), is
-compared: that is what the markers cost it.  Also measured in this process: the
+compared: that is what the markers cost it.  Then pairs of recorded runs (``capsule-ros run
+--record``: the recorder takes every topic, the markers too, with back-pressure), markers off
+and on: the real-time factor of a recorded run as fast as possible.  Also measured in this process: the
 cost of one publication as the simulator makes it (geometry, template pack, publish).
 """
 from __future__ import annotations
@@ -20,6 +22,7 @@ import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -107,6 +110,29 @@ def run_once(tmp: Path, sim_seconds: float, rate: float, subscribed: bool, k: in
     return out
 
 
+def run_recorded(tmp: Path, sim_seconds: float, rate: float, k: int) -> dict[str, float]:
+    """``capsule-ros run`` with the recorder (all topics, back-pressure on) and marker_rate ``rate``."""
+    import yaml
+    cfg = yaml.safe_load(CONFIG.read_text())
+    cfg.setdefault('capsule_simulator', {}).setdefault('ros__parameters', {})['marker_rate'] = rate
+    conf = tmp / f'rec{k}.yaml'
+    conf.write_text(yaml.safe_dump(cfg))
+    logs = tmp / f'rec{k}_logs'
+    bag = tmp / f'rec{k}.mcap'
+    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.025', '--rtf', '0', '--duration',
+           str(sim_seconds), '--record', str(bag), '--log-dir', str(logs), '--domain-id', str(DOMAIN),
+           '--timeout', '900', '--config', str(conf)]
+    subprocess.run(cmd, env=child_env(DOMAIN, {'PYTHONPATH': str(REPO)}), cwd=str(REPO), check=True,
+                   capture_output=True, timeout=1000)
+    out = sim_stats((logs / 'simulator.log').read_text())
+    from capsule_ros.bag import summary
+    counts = {name: t.message_count for name, t in summary(bag).topics.items()}
+    out['markers'] = counts.get('/capsule/markers', 0)
+    out['lost_state'] = out['ticks'] - counts.get('/capsule/state', 0)
+    bag.unlink()
+    return out
+
+
 def publication_cost(n: int = 2000) -> tuple[float, float]:
     """Median us of one capsule/markers publication as the simulator makes it (geometry + template
     pack + rclpy publish of the bytes), with nobody subscribed and with a subscriber."""
@@ -152,6 +178,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--sim-seconds', type=float, default=60.0)
     ap.add_argument('--cycles', type=int, default=4)
+    ap.add_argument('--recorded-cycles', type=int, default=4, help='pairs of recorded runs (0: none)')
+    ap.add_argument('--recorded-seconds', type=float, default=10.0)
     args = ap.parse_args()
     print(f'machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, '
           f'load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID={DOMAIN}', flush=True)
@@ -175,17 +203,36 @@ def main() -> int:
                 print(f'[run {k}] markers {name}: {r["sim_time"]:.1f} s sim in {r["wall"]:.2f} s wall -> '
                       f'real-time factor {r["rtf"]:.2f}; simulator CPU {r["cpu"]:.2f} s = '
                       f'{r["cpu_per_s"] * 1e3:.1f} ms per simulated s{extra}', flush=True)
-    med = {name: (statistics.median(r['rtf'] for r in rs), statistics.median(r['cpu_per_s'] for r in rs))
-           for name, rs in runs.items()}
-    rtf0, cpu0 = med['off']
-    print(f'[result] markers off: median real-time factor {rtf0:.2f}, simulator CPU {cpu0 * 1e3:.1f} ms '
-          'per simulated s', flush=True)
-    for name, _, _ in modes[1:]:
-        rtf, cpu = med[name]
-        print(f'[result] markers {name}: median real-time factor {rtf:.2f} (x{rtf / rtf0:.3f}); simulator CPU '
-              f'{cpu * 1e3:.1f} ms per simulated s (x{cpu / cpu0:.3f}, {(cpu - cpu0) * 1e3:+.1f} ms); per cycle '
-              'CPU ratio ' + ', '.join(f'{b["cpu_per_s"] / a["cpu_per_s"]:.3f}'
-                                       for a, b in zip(runs['off'], runs[name])), flush=True)
+    rec: dict[float, list[dict[str, float]]] = {0.0: [], 30.0: []}
+    if args.recorded_cycles:
+        with tempfile.TemporaryDirectory(prefix='bench_markers_rec_') as tmp:
+            k = 0
+            for _ in range(args.recorded_cycles):
+                for rate in (0.0, 30.0):
+                    r = run_recorded(Path(tmp), args.recorded_seconds, rate, k)
+                    k += 1
+                    rec[rate].append(r)
+                    print(f'[recorded {k}] marker_rate {rate:g}: {r["sim_time"]:.1f} s sim in {r["wall"]:.2f} s wall '
+                          f'-> real-time factor {r["rtf"]:.2f}; markers recorded {r["markers"]}, state messages '
+                          f'lost {r["lost_state"]}', flush=True)
+    if args.cycles:
+        med = {name: (statistics.median(r['rtf'] for r in rs), statistics.median(r['cpu_per_s'] for r in rs))
+               for name, rs in runs.items()}
+        rtf0, cpu0 = med['off']
+        print(f'[result] markers off: median real-time factor {rtf0:.2f}, simulator CPU {cpu0 * 1e3:.1f} ms '
+              'per simulated s', flush=True)
+        for name, _, _ in modes[1:]:
+            rtf, cpu = med[name]
+            print(f'[result] markers {name}: median real-time factor {rtf:.2f} (x{rtf / rtf0:.3f}); simulator CPU '
+                  f'{cpu * 1e3:.1f} ms per simulated s (x{cpu / cpu0:.3f}, {(cpu - cpu0) * 1e3:+.1f} ms); per cycle '
+                  'CPU ratio ' + ', '.join(f'{b["cpu_per_s"] / a["cpu_per_s"]:.3f}'
+                                           for a, b in zip(runs['off'], runs[name])), flush=True)
+    if args.recorded_cycles:
+        a0 = statistics.median(r['rtf'] for r in rec[0.0])
+        a1 = statistics.median(r['rtf'] for r in rec[30.0])
+        print(f'[result] recorded (capsule-ros run --record, all topics, back-pressure): median real-time factor '
+              f'markers off {a0:.2f}, on {a1:.2f} (x{a1 / a0:.3f}; per cycle ' + ', '.join(
+                  f'{b["rtf"] / a["rtf"]:.3f}' for a, b in zip(rec[0.0], rec[30.0])) + ')', flush=True)
     print(f'load average at the end: {os.getloadavg()[0]:.2f}')
     return 0
 
