@@ -10,7 +10,8 @@ subscribed; ``marker_rate 30`` with a client in this process subscribed to ``cap
 (raw, counted), so the markers really cross DDS.  Besides the wall-clock real-time factor (which
 swings with whatever else the machine runs), the simulator's own CPU time (user + sys, from
 ``getrusage`` of the reaped child) per simulated second, less the start-up (a run of 1 ms), is
-compared: that is what the markers cost it.  Then pairs of recorded runs (``capsule-ros run
+compared, and the simulator reports the wall time it spent making and publishing the markers
+(``[capsule_markers]`` line at exit).  The order of the three settings rotates from cycle to cycle.  Then pairs of recorded runs (``capsule-ros run
 --record``: the recorder takes every topic, the markers too, with back-pressure), markers off
 and on: the real-time factor of a recorded run as fast as possible.  Also measured in this process: the
 cost of one publication as the simulator makes it (geometry, template pack, publish).
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import resource
 import statistics
 import subprocess
@@ -48,6 +50,10 @@ def sim_stats(text: str) -> dict[str, float]:
         raise RuntimeError(f'no statistics line:\n{text[-2000:]}')
     n, t, wall, rtf, _, _ = m.groups()
     return {'ticks': int(n), 'sim_time': float(t), 'wall': float(wall), 'rtf': float(rtf)}
+
+
+#: the line MarkerPublisher prints at exit
+MARKER_STATS = re.compile(r'\[capsule_markers\] published \d+ capsule/markers in ([\d.]+) ms')
 
 
 class MarkerCounter:
@@ -103,7 +109,10 @@ def run_once(tmp: Path, sim_seconds: float, rate: float, subscribed: bool, k: in
         if counter is not None:
             time.sleep(0.5)   # the last markers in flight
             counter.close()
-    out = sim_stats(sim.output()) if sim_seconds >= 0.1 else {}
+    text = sim.output()
+    out = sim_stats(text) if sim_seconds >= 0.1 else {}
+    m = MARKER_STATS.search(text)
+    out['marker_ms'] = float(m.group(1)) if m else 0.0
     out['cpu'] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     out.update(markers=counter.count if counter else 0,
                marker_kB=counter.bytes / max(counter.count, 1) / 1e3 if counter else 0.0)
@@ -194,15 +203,17 @@ def main() -> int:
         print(f'[start-up] simulator CPU time of a 1 ms run (imports, map, first ticks): {startup:.2f} s', flush=True)
         k = 0
         for _ in range(args.cycles):
-            for name, rate, subscribed in modes:
+            for name, rate, subscribed in modes[k % 3:] + modes[:k % 3]:   # each cycle another order
                 r = run_once(Path(tmp), args.sim_seconds, rate, subscribed, k)
                 r['cpu_per_s'] = (r['cpu'] - startup) / r['sim_time']
                 k += 1
                 runs[name].append(r)
                 extra = f'; markers received {r["markers"]} ({r["marker_kB"]:.1f} kB each)' if subscribed else ''
+                inside = (f'; inside the simulator the markers took {r["marker_ms"]:.0f} ms = '
+                          f'{r["marker_ms"] / r["sim_time"]:.2f} ms per simulated s') if rate else ''
                 print(f'[run {k}] markers {name}: {r["sim_time"]:.1f} s sim in {r["wall"]:.2f} s wall -> '
                       f'real-time factor {r["rtf"]:.2f}; simulator CPU {r["cpu"]:.2f} s = '
-                      f'{r["cpu_per_s"] * 1e3:.1f} ms per simulated s{extra}', flush=True)
+                      f'{r["cpu_per_s"] * 1e3:.1f} ms per simulated s{inside}{extra}', flush=True)
     rec: dict[float, list[dict[str, float]]] = {0.0: [], 30.0: []}
     if args.recorded_cycles:
         with tempfile.TemporaryDirectory(prefix='bench_markers_rec_') as tmp:

@@ -32,7 +32,10 @@ packs ~170 numbers into it.
 """
 from __future__ import annotations
 
+import atexit
 import math
+import sys
+import time
 from typing import Any, Sequence
 
 import numpy as np
@@ -240,8 +243,15 @@ class MarkerPublisher:
         self.template = MarkerTemplate(params, self.x_start)
         self._last_ns = 0
         self.published = 0
+        self.busy_s = 0.0   #: wall time spent making and publishing capsule/markers
         node.add_post_set_parameters_callback(self._on_params)
         self.publish_folds()
+        atexit.register(self._report)
+
+    def _report(self) -> None:
+        if self.published:
+            print(f'[capsule_markers] published {self.published} capsule/markers in {self.busy_s * 1e3:.1f} ms '
+                  f'({self.busy_s / self.published * 1e6:.1f} us each)', file=sys.stderr, flush=True)
 
     def _on_params(self, params: list[Any]) -> None:
         for p in params:
@@ -267,6 +277,8 @@ class MarkerPublisher:
         self._last_ns = t_ns
         if not self.limiter.due(t_ns):
             return False
+        t0 = time.perf_counter()
         self.pub.publish(self.template.pack(t_ns, row, self.force_scale))
+        self.busy_s += time.perf_counter() - t0
         self.published += 1
         return True

@@ -35,7 +35,7 @@ import numpy as np
 from ..model.contact import fold_profile
 from ..model.params import CapsuleParams
 
-__all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'pitch_quaternion', 'wall_height', 'wall_samples',
+__all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'centre_of_mass', 'pitch_quaternion', 'wall_height', 'wall_samples',
            'lower_surface', 'tissue_surface', 'penetration', 'outline', 'inner_mass_centre',
            'inner_mass_box', 'inner_mass_size', 'tissue_window', 'scene']
 
@@ -81,8 +81,8 @@ class CapsulePose:
     @property
     def com(self) -> tuple[float, float]:
         """The shell's centre of mass, the middle of the axis (eq. 13)."""
-        return (self.x_c - 0.5 * self.L * math.cos(self.gamma),
-                self.R - self.delta_max + 0.5 * self.L * math.sin(self.gamma))
+        x, z = centre_of_mass(self.R, self.L, self.x_c, self.delta_max, self.gamma)
+        return float(x), float(z)
 
     @property
     def extent(self) -> tuple[float, float]:
@@ -91,13 +91,20 @@ class CapsulePose:
         return min(tx, hx) - self.R, max(tx, hx) + self.R
 
 
+def centre_of_mass(R: float, L: float, x_c, delta_max, gamma):
+    """(x, z) of the shell's centre of mass, eq. (13): ``C = (x_c - L cos g / 2, R - delta_max + L sin g / 2)``
+    (scalars or arrays; ``capsule/pose`` is this point)."""
+    return x_c - L * np.cos(gamma) / 2.0, R - delta_max + L * np.sin(gamma) / 2.0
+
+
 def capsule_pose(params: CapsuleParams, x_c: float, delta_max: float, gamma: float) -> CapsulePose:
     return CapsulePose(float(x_c), float(delta_max), float(gamma), params.R, params.L)
 
 
-def pitch_quaternion(gamma: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of the pitch in the ROS frame (x forward, y left, z up): a turn about -y by gamma."""
-    return 0.0, -math.sin(0.5 * gamma), 0.0, math.cos(0.5 * gamma)
+def pitch_quaternion(gamma):
+    """(x, y, z, w) of the pitch in the ROS frame (x forward, y left, z up): a turn about -y by gamma
+    (scalar or array)."""
+    return 0.0 * gamma, -np.sin(gamma / 2.0), 0.0 * gamma, np.cos(gamma / 2.0)
 
 
 def wall_height(params: CapsuleParams, x) -> np.ndarray:
