@@ -124,6 +124,7 @@ class MarkerTemplate:
 
         self.params = params
         self.n_tissue = n_tissue
+        self._unit = np.linspace(0.0, 1.0, n_tissue)
         R, L = params.R, params.L
         rgba = sc.COLORS
 
@@ -184,7 +185,11 @@ class MarkerTemplate:
         self._n_stamps = len(dyn) + 1
 
     def values(self, row: Sequence[float], force_scale: float) -> list[float]:
-        """Pose and point values of the per-tick markers for one ``capsule/state`` row."""
+        """Pose and point values of the per-tick markers for one ``capsule/state`` row.
+
+        Called at ``marker_rate`` inside the simulator's loop, where each call finds the caches cold:
+        few calls, no temporary objects beyond what the geometry needs.
+        """
         p = self.params
         x_c, x_m, gamma = row[_I['x_c']], row[_I['x_m']], row[_I['gamma']]
         pose = sc.capsule_pose(p, x_c, row[_I['delta_max']], gamma)
@@ -197,7 +202,7 @@ class MarkerTemplate:
         for (x, z) in (pose.tail, pose.head, (mx, mz)):
             vals += [x, z, qy, qw]
         lo, hi = sc.tissue_window(pose)
-        xs = np.linspace(lo, hi, self.n_tissue)
+        xs = lo + (hi - lo) * self._unit
         zs = sc.tissue_surface(p, pose, xs)
         tissue = np.empty(2 * self.n_tissue)
         tissue[0::2] = xs

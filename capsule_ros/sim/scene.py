@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..model.contact import fold_profile
 from ..model.params import CapsuleParams
@@ -108,7 +109,13 @@ def pitch_quaternion(gamma):
 
 
 def wall_height(params: CapsuleParams, x) -> np.ndarray:
-    """The undeformed wall z = f(x) of eq. (1), every fold of ``params``."""
+    """The undeformed wall z = f(x) of eq. (1), every fold of ``params`` (0 where no fold reaches:
+    eq. (1) is zero outside ``|x - x_b| <= w``, so a range clear of the folds skips the sum)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.size:
+        lo, hi = float(x.min()), float(x.max())
+        if not any(f.x_b - f.w <= hi and f.x_b + f.w >= lo for f in params.folds):
+            return np.zeros_like(x)
     return fold_profile(x, params)
 
 
@@ -130,20 +137,35 @@ def wall_samples(params: CapsuleParams, x0: float, x1: float, per_fold: int = 48
     return x, wall_height(params, x)
 
 
+@njit(cache=True)
+def _lower_kernel(x, tx, tz, hx, hz, c, s, R, out):
+    """out[i] = the lowest point of the stadium above x[i] (+inf off it), see :func:`lower_surface`."""
+    a, b = tx + R * s, hx + R * s
+    lo, hi = min(a, b), max(a, b)
+    t = s / c
+    for i in range(x.shape[0]):
+        xi = x[i]
+        low = math.inf
+        d2 = R * R - (xi - tx) * (xi - tx)
+        if d2 >= 0.0:
+            low = min(low, tz - math.sqrt(d2))
+        d2 = R * R - (xi - hx) * (xi - hx)
+        if d2 >= 0.0:
+            low = min(low, hz - math.sqrt(d2))
+        if lo <= xi <= hi:
+            low = min(low, tz + (xi - tx) * t - R / c)
+        out[i] = low
+
+
 def _lower_or_inf(pose: CapsulePose, x: np.ndarray) -> np.ndarray:
-    """:func:`lower_surface` with +inf off the shell."""
-    R = pose.R
+    """:func:`lower_surface` with +inf off the shell (one compiled loop: the markers call it at
+    30 Hz inside the simulator, where a chain of small numpy calls costs more than the geometry)."""
     c, s = pose.axis
     (tx, tz), (hx, hz) = pose.tail, pose.head
-    low = np.full(x.shape, np.inf)
-    for cx, cz in ((tx, tz), (hx, hz)):
-        d2 = R * R - (x - cx) ** 2
-        inside = d2 >= 0.0
-        np.minimum(low, cz - np.sqrt(np.maximum(d2, 0.0)), out=low, where=inside)
-    a, b = tx + R * s, hx + R * s
-    on = (x >= min(a, b)) & (x <= max(a, b))
-    np.minimum(low, tz + (x - tx) * (s / c) - R / c, out=low, where=on)
-    return low
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty(x.shape)
+    _lower_kernel(x.ravel(), tx, tz, hx, hz, c, s, pose.R, out.ravel())
+    return out
 
 
 def lower_surface(pose: CapsulePose, x) -> np.ndarray:
