@@ -183,6 +183,8 @@ class MarkerTemplate:
             fold_stamps += [(f'markers[{k}].header.stamp.sec', 'i'), (f'markers[{k}].header.stamp.nanosec', 'I')]
         self.folds = _Template(MarkerArray(markers=folds), fold_stamps)
         self._n_stamps = len(dyn) + 1
+        # load the compiled geometry now (numba cache), not on the first tick of the simulation
+        self.values([0.0] * len(STATE_NAMES), 0.0)
 
     def values(self, row: Sequence[float], force_scale: float) -> list[float]:
         """Pose and point values of the per-tick markers for one ``capsule/state`` row.
