@@ -218,8 +218,8 @@ def main() -> int:
     if args.recorded_cycles:
         with tempfile.TemporaryDirectory(prefix='bench_markers_rec_') as tmp:
             k = 0
-            for _ in range(args.recorded_cycles):
-                for rate in (0.0, 30.0):
+            for c in range(args.recorded_cycles):
+                for rate in ((0.0, 30.0) if c % 2 == 0 else (30.0, 0.0)):   # alternate the order
                     r = run_recorded(Path(tmp), args.recorded_seconds, rate, k)
                     k += 1
                     rec[rate].append(r)
