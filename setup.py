@@ -21,6 +21,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE + '/foxglove', glob('foxglove/*.json')),
     ] + ([('lib/' + PACKAGE, ['libexec/' + name for name in NODES])] if WHEEL else []),
     install_requires=['setuptools'],
     zip_safe=True,

@@ -73,9 +73,23 @@ def demo_summary(bag: Path, config: Path, out: Path, animate: bool = True) -> tu
     lines.append(f'[demo] folds crossed: {crossed} of {len(params.folds)}')
     paths = [_plot(s, params, crossings, out / f'{bag.stem}.png')]
     if animate:
-        from .render import render
-        paths.append(render(bag, out / f'{bag.stem}.gif', fps=15, speed=max(dur / 15.0, 1.0)))
+        paths.append(_animate(bag, config, out / f'{bag.stem}.gif', dur))
     return '\n'.join(lines), paths
+
+
+def _animate(bag: Path, config: Path, path: Path, duration: float) -> Path:
+    """The run as a GIF of about 15 s (``capsule-ros render``), at 15 frames per second."""
+    import warnings
+
+    from .recording import load_recording, params_for
+    from .render import RenderSettings, render
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        rec = load_recording([bag])
+    params, _ = params_for(rec, config)
+    settings = RenderSettings(fps=15, speed=max(duration / 15.0, 0.05))
+    render(rec.t, rec.state, params, path, settings, impacts=rec.impacts, title=bag.name, progress=False)
+    return path
 
 
 def _plot(s: dict[str, np.ndarray], params: Any, crossings: list, path: Path) -> Path:

@@ -104,6 +104,11 @@ class Simulator(Node):
         self._ready = True
         self._clock_max_ns = -1     # latest /clock published since start or the last reset
         self._init_io()
+        # --- markers hook (issue 10): capsule/markers + intestine/folds, params marker_rate/marker_force_scale;
+        # made with the other publishers (before the map loads) so that a recorder finds them at once
+        from .markers import MarkerPublisher
+        self.markers = MarkerPublisher(self, params, float(x0))
+        # --- end markers hook
         if not self.wait_recorder:   # time zero at once; the dynamics (numba) load below takes a while
             self._publish_clock(0)
         t0 = time.perf_counter()
@@ -222,7 +227,8 @@ class Simulator(Node):
     def _recorder_ready(self) -> bool:
         if self.count_publishers('capsule_recorder/progress') == 0:
             return False
-        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state)
+        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state,
+                self.markers.pub)   # markers hook (issue 10): the recorder records the markers too
         if all(p.get_subscription_count() > 0 for p in pubs):
             return True
         first = getattr(self, '_recorder_first_seen', None)
@@ -407,6 +413,7 @@ class Simulator(Node):
                     _, params, model, rmap = self._physics_ready
                     self._physics_ready = None
                     self.core.swap(params, model, rmap)
+                    self.markers.set_params(params)   # markers hook (issue 10): new shapes, folds again
                     self.get_logger().info(f'new physical parameters in effect from t = {self.core.t_ns * 1e-9:.6f} s')
                 if buffer_empty and self._rate_req is not None:
                     self.core.set_rate(self._rate_req)
@@ -577,6 +584,7 @@ class Simulator(Node):
         # eq. (25) F_x, F_y; eq. (26): M is about -y, so torque.y = -M
         self.pub_wrench.publish(self.t_wrench.pack(sec, nsec, row[_I_FX], row[_I_FY], -row[_I_M]))
         self.pub_state.publish(self.t_state.pack(sec, nsec, *row))
+        self.markers.publish(t_ns, row)   # markers hook (issue 10): rate-limited to marker_rate
         if t_ns > self._clock_max_ns:
             self._clock_max_ns = t_ns
         self.pub_clock.publish(self.t_clock.pack(sec, nsec))
