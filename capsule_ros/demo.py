@@ -1,8 +1,8 @@
 """The main job: the whole system in closed loop on the Fig. 6 two-fold set-up, then its analysis.
 
 Simulator + coil driver + the example controller ``fold_climber`` + recorder, as
-processes on a domain of their own (loopback discovery only), as fast as the
-machine allows, on ``config/two_folds.yaml`` (Fig. 6: a 1.67 mm and a 2.34 mm
+processes on a domain of their own (loopback discovery only), in real time by
+default (``--rtf 0``: as fast as the machine allows), on ``config/two_folds.yaml`` (Fig. 6: a 1.67 mm and a 2.34 mm
 fold).  The controller only uses the public topics: it cruises at a drive whose
 mean ``D P_d`` is below the friction bound ``mu G`` (so on flat tissue the
 capsule creeps at a believable speed instead of accelerating without bound),
@@ -30,13 +30,17 @@ AFTER_CROSSING = 1.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from .cli.options import positive
+    from .cli.options import nonneg, positive
     p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: the installed '
                    'config/two_folds.yaml, the Fig. 6 set-up)')
     p.add_argument('--out', metavar='DIR', default='out', help='where the recording, the plot and the '
                    'animation go (default: out/)')
     p.add_argument('--time-limit', type=positive, default=60.0, metavar='S',
                    help='simulation time after which the run ends even if a fold is not crossed (default 60)')
+    p.add_argument('--real-time-factor', '--rtf', dest='rtf', type=nonneg, default=1.0, metavar='X',
+                   help='simulator real_time_factor (default 1: the controller reacts as it would on the robot; '
+                        '0 = as fast as possible, where a Python controller that cannot take 2000 messages/s '
+                        'reacts late in simulation time)')
     p.add_argument('--timeout', type=positive, default=600.0, metavar='S',
                    help='wall-clock limit of the run [s] (default 600)')
     p.add_argument('--no-animation', action='store_true', help='skip the animation (the plot is still made)')
@@ -124,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
     env = child_env(domain)
     overrides = write_overrides({
-        SIMULATOR_NODE: {'real_time_factor': 0.0, 'wait_for_recorder': True,
+        SIMULATOR_NODE: {'real_time_factor': float(args.rtf), 'wait_for_recorder': True,
                          'end_time': float(args.time_limit)},
         # a short look-ahead: the controller's commands take effect within a period or two
         COIL_DRIVER_NODE: {'amplitude': 0.0, 'lookahead': 0.05},

@@ -88,7 +88,7 @@ def _animate(bag: Path, config: Path, path: Path, duration: float) -> Path:
         rec = load_recording([bag])
     params, _ = params_for(rec, config)
     settings = RenderSettings(fps=15, speed=max(duration / 15.0, 0.05))
-    render(rec.t, rec.state, params, path, settings, impacts=rec.impacts, title=bag.name, progress=False)
+    render(rec.t, rec.state, params, path, settings, impacts=rec.impacts, progress=False)
     return path
 
 
