@@ -13,7 +13,9 @@ from conftest import DEFAULT_CONFIG, DOMAIN_ID, REPO, ros_env
 
 from capsule_ros.config import load_capsule_params
 from capsule_ros.model.excitation import Excitation, forcing_between
-from capsule_ros.nodes._simcore import DERIV_INDEX, NS, STATE_NAMES, ForceSchedule, SimCore, load_map
+from capsule_ros.sim.contract import DERIV_INDEX, STATE_NAMES
+from capsule_ros.sim.engine import NS, SimCore, load_map
+from capsule_ros.sim.force_schedule import ForceSchedule
 
 END = 0.3
 TICKS = np.arange(round(END * 1000) + 1, dtype=np.int64) * 1_000_000

@@ -11,7 +11,9 @@ from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.model.dynamics import Dynamics
 from capsule_ros.model.params import CapsuleParams, ParameterError
 from capsule_ros.model.resistance import ResistanceMap
-from capsule_ros.nodes._simcore import (CHUNK_TICKS, NS, STATE_NAMES, ForceSchedule, SimCore, TickGrid)
+from capsule_ros.sim.contract import STATE_NAMES
+from capsule_ros.sim.engine import CHUNK_TICKS, NS, SimCore, TickGrid
+from capsule_ros.sim.force_schedule import ForceSchedule
 from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
 
 

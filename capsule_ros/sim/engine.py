@@ -1,4 +1,4 @@
-"""ROS-free core of the simulator node: the force schedule and the chunked integration.
+"""The simulation engine: chunked integration of eqs. (28)-(31) onto a tick grid (ROS-free).
 
 Time is kept in integer nanoseconds (the resolution of ROS stamps) so that
 comparisons between stamps, ticks and edges are exact.
@@ -7,10 +7,14 @@ Determinism: the integration is cut into chunks whose ends are the union of
 a fixed tick grid (every ``CHUNK_TICKS`` publish periods) and the stamps of
 the force changes.  Neither depends on wall-clock timing, so the same force
 schedule gives bit-identical states at any real-time factor.
+
+A :class:`Chunk` holds the ticks computed ahead of their publication: the
+values of ``capsule/state`` (:data:`~capsule_ros.sim.contract.STATE_NAMES`,
+then the time derivatives of :data:`~capsule_ros.sim.contract.DERIV_INDEX`),
+the pose of the centre of mass (eq. 13) and the switching events.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,17 +23,14 @@ import numpy as np
 
 from ..model.params import CapsuleParams
 from ..model.resistance import ResistanceMap
+from .contract import DERIV_INDEX, DERIVATIVES, EVENT_NAMES, STATE_NAMES
+from .force_schedule import ForceSchedule
+
+__all__ = ['SimCore', 'Chunk', 'TickGrid', 'CHUNK_TICKS', 'NS', 'load_map', 'event_name']
 
 NS = 1_000_000_000
 #: ticks per integration chunk (the deterministic grid); 10 ms at 1 kHz
 CHUNK_TICKS = 10
-#: names of the values in ``capsule/state`` (sensor_msgs/JointState ``name`` / ``position``)
-STATE_NAMES = ('x_c', 'v_c', 'x_m', 'v_m', 'x_r', 'v_r', 'F_e', 'F_i', 'F_x', 'F_y', 'M', 'F_f',
-               'F_resist', 'delta_max', 'gamma', 'stuck', 'late_forces')
-#: ``velocity`` of ``capsule/state``: the time derivative of these quantities (0 for the others;
-#: the sequence is filled because rosbags cannot read a JointState with an empty sequence)
-DERIVATIVES = {'x_c': 'v_c', 'v_c': 'a_c', 'x_m': 'v_m', 'v_m': 'a_m', 'x_r': 'v_r', 'v_r': 'a_r'}
-DERIV_INDEX = tuple(STATE_NAMES.index(k) for k in STATE_NAMES if k in DERIVATIVES)
 #: placeholder penetration of the flat map used when no contact-model map is available [m]
 FLAT_DELTA0 = 2.3e-5
 
@@ -47,78 +48,6 @@ def load_map(params: CapsuleParams, model: str) -> ResistanceMap:
     return rmap
 
 
-class ForceSchedule:
-    """``F_e`` against time from ``coil/force`` messages ("value holds from stamp on").
-
-    ``horizon_ns`` is the latest stamp received: with the handshake on, the
-    simulator never integrates past it.  After :meth:`reset` with
-    ``wait_epoch`` the schedule ignores everything until a message stamped at
-    exactly the epoch time (0) arrives, so messages still in flight from
-    before a reset cannot leak into the new run.
-    """
-
-    def __init__(self) -> None:
-        self.reset(epoch_ns=None)
-        self.late_count = 0
-
-    def reset(self, epoch_ns: int | None) -> None:
-        self.times: list[int] = []
-        self.values: list[float] = []
-        self.horizon_ns = -1
-        self.epoch_ns = epoch_ns  # None: accept everything
-
-    def receive(self, stamp_ns: int, value: float, now_ns: int) -> str:
-        """Add one message; returns 'ok', 'late' (stamp before now: applied at now) or 'ignored'."""
-        if self.epoch_ns is not None:
-            if stamp_ns != self.epoch_ns:
-                return 'ignored'
-            self.epoch_ns = None
-        status = 'ok'
-        if stamp_ns < now_ns:
-            status = 'late'
-            self.late_count += 1
-            stamp_ns = now_ns
-        i = bisect.bisect_left(self.times, stamp_ns)
-        if i < len(self.times) and self.times[i] == stamp_ns:
-            self.values[i] = value            # same stamp: the latest message wins
-        else:
-            self.times.insert(i, stamp_ns)
-            self.values.insert(i, value)
-        if status == 'ok' or stamp_ns > self.horizon_ns:
-            self.horizon_ns = max(self.horizon_ns, stamp_ns)
-        return status
-
-    @property
-    def waiting_epoch(self) -> bool:
-        return self.epoch_ns is not None
-
-    def value_at(self, t_ns: int) -> float:
-        i = bisect.bisect_right(self.times, t_ns) - 1
-        return self.values[i] if i >= 0 else 0.0
-
-    def values_at(self, t_ns: np.ndarray) -> np.ndarray:
-        if not self.times:
-            return np.zeros(len(t_ns))
-        idx = np.searchsorted(np.asarray(self.times, dtype=np.int64), t_ns, side='right') - 1
-        vals = np.asarray(self.values)
-        return np.where(idx >= 0, vals[np.maximum(idx, 0)], 0.0)
-
-    def next_after(self, t_ns: int) -> int | None:
-        i = bisect.bisect_right(self.times, t_ns)
-        return self.times[i] if i < len(self.times) else None
-
-    def known_at(self, t_ns: int) -> bool:
-        """The force at ``t_ns`` is determined (handshake): a stamp >= t_ns has arrived."""
-        return self.horizon_ns >= t_ns
-
-    def prune(self, t_ns: int) -> None:
-        """Forget changes before the one in effect at ``t_ns``."""
-        i = bisect.bisect_right(self.times, t_ns) - 1
-        if i > 0:
-            del self.times[:i]
-            del self.values[:i]
-
-
 @dataclass
 class Chunk:
     """Ticks computed ahead of their publication."""
@@ -126,7 +55,7 @@ class Chunk:
     ticks_ns: np.ndarray          #: int64 stamps of the samples
     k: np.ndarray                 #: tick indices
     samples: np.ndarray           #: (n, 5) t, x_m, v_m, x_c, v_c
-    values: np.ndarray            #: (n, len(STATE_NAMES))
+    values: np.ndarray            #: (n, len(STATE_NAMES) + len(DERIV_INDEX)): state, then derivatives
     pose: np.ndarray              #: (n, 4) x, z, qy, qw of the centre of mass
     events: np.ndarray            #: dynamics EVENT_DTYPE records (all, in time order)
     pos: int = 0                  #: next row to publish
@@ -280,13 +209,13 @@ def _ev_dtype():
     return EVENT_DTYPE
 
 
+_EVENT_NAMES: dict[int, str] = {}
+
+
 def event_name(kind: int) -> str:
-    from ..model.dynamics import EventKind
-    try:
-        return EventKind(int(kind)).name.lower()
-    except ValueError:
-        return f'kind_{int(kind)}'
-
-
-__all__ = ['ForceSchedule', 'SimCore', 'Chunk', 'TickGrid', 'STATE_NAMES', 'DERIVATIVES', 'DERIV_INDEX', 'CHUNK_TICKS', 'load_map',
-           'event_name', 'NS']
+    """The ``capsule/impacts`` name of a dynamics event kind (``sim.contract.EVENT_NAMES``)."""
+    if not _EVENT_NAMES:
+        from ..model.dynamics import EventKind
+        by_name = {name.upper(): name for name in EVENT_NAMES}
+        _EVENT_NAMES.update({int(k): by_name.get(k.name, k.name.lower()) for k in EventKind})
+    return _EVENT_NAMES.get(int(kind), f'kind_{int(kind)}')
