@@ -25,7 +25,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from ._common import declare, finite_float, ns_to_time, prepare_environment, run_node
+from ._common import finite_float, ns_to_time, prepare_environment, run_node
+from .params import declare
 
 prepare_environment()
 from geometry_msgs.msg import WrenchStamped  # noqa: E402

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import fields
 
-from ._common import declare, prepare_environment, run_node
+from ._common import prepare_environment, run_node
+from .params import declare
 
 prepare_environment()
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402

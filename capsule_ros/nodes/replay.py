@@ -44,10 +44,11 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from ._common import declare, prepare_environment, run_node
+from ._common import prepare_environment, run_node
+from .params import declare
 
 prepare_environment()
-from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -116,11 +117,8 @@ class Replay(Node):
         self._rate = declare(self, 'rate', 1.0, 'playback speed factor (> 0; 2 = twice as fast)',
                              lo=0.0, hi=MAX_RATE, extra='> 0')
         self._loop = bool(declare(self, 'loop', False, 'start again at the end'))
-        # typed without a value: a default of [] would make it a byte array (rclpy infers)
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
-                                        _string_array_descriptor(
-                                            'topics to play (empty = all); /clock follows '
-                                            'publish_clock')).value or []
+        topics = declare(self, 'topics', [], 'topics to play (empty = all); /clock follows publish_clock',
+                         array_type=Parameter.Type.STRING_ARRAY, read_only=True) or []
         self._publish_clock = bool(declare(self, 'publish_clock', True,
                                            "play /clock (the recording's, or log times)",
                                            read_only=True))
@@ -400,12 +398,6 @@ class Replay(Node):
             self._stop = True
             self._cv.notify_all()
         self._thread.join(timeout=5.0)
-
-
-def _string_array_descriptor(description: str):
-    from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(description=description, type=ParameterType.PARAMETER_STRING_ARRAY,
-                               read_only=True)
 
 
 def main(args: list[str] | None = None) -> int:

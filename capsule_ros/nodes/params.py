@@ -1,0 +1,147 @@
+"""Declaring node parameters: one helper for every capsule_ros node.
+
+:func:`declare` declares one parameter with a descriptor (description, range,
+read-only) and returns its start-up value.  Two rules hold for every node:
+
+* **An integer is a number.**  A floating-point parameter takes an integer
+  value as the number it means (``-p rate:=1``, ``real_time_factor: 2`` in a
+  params file, ``ros2 param set ... amplitude 0`` at run time), stored as a
+  double; floating-point arrays take integer arrays.  Other types (string,
+  bool, ...) are refused as before.  rclpy checks types before any on-set
+  callback, so start-up overrides are converted before the declaration and
+  run-time sets in a pre-set callback (one per node, see
+  ``Node.add_pre_set_parameters_callback``).
+* **A bad start-up value is said once.**  ``on_bad='refuse'`` (default) raises
+  :class:`ValueError` naming the parameter, which :func:`~._common.run_node`
+  turns into one line on stderr and exit code 2; ``on_bad='default'`` warns and
+  keeps the default (the recorder: a bad option must not cost a recording).
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable
+
+__all__ = ['declare', 'as_number']
+
+_NUMERIC = '_capsule_float_parameters'
+
+
+def _types():
+    from rclpy.parameter import Parameter
+    return Parameter
+
+
+def as_number(value: Any) -> Any:
+    """An int (not a bool) as float, a list of ints as a list of floats; anything else unchanged."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, (list, tuple)) and value and all(isinstance(v, int) and not isinstance(v, bool)
+                                                          for v in value):
+        return [float(v) for v in value]
+    return value
+
+
+def _float_kind(default: Any) -> Any:
+    """Parameter.Type.DOUBLE / DOUBLE_ARRAY when ``default`` is one, else None."""
+    Parameter = _types()
+    if isinstance(default, float):
+        return Parameter.Type.DOUBLE
+    if isinstance(default, (list, tuple)) and default and all(isinstance(v, float) for v in default):
+        return Parameter.Type.DOUBLE_ARRAY
+    return None
+
+
+def _convert(param: Any, kind: Any) -> Any:
+    """``param`` as ``kind`` when it is the integer form of it (INTEGER -> DOUBLE, INTEGER_ARRAY -> DOUBLE_ARRAY)."""
+    Parameter = _types()
+    if kind == Parameter.Type.DOUBLE and param.type_ == Parameter.Type.INTEGER:
+        return Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+    if kind == Parameter.Type.DOUBLE_ARRAY and param.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(param.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in param.value])
+    return param
+
+
+def _numeric_registry(node: Any) -> dict[str, Any]:
+    """name -> float kind of the node's floating-point parameters; installs the pre-set callback once."""
+    reg = getattr(node, _NUMERIC, None)
+    if reg is None:
+        reg = {}
+        setattr(node, _NUMERIC, reg)
+
+        def integers_as_numbers(params: list[Any]) -> list[Any]:
+            return [_convert(p, reg[p.name]) if p.name in reg else p for p in params]
+
+        node.add_pre_set_parameters_callback(integers_as_numbers)
+    return reg
+
+
+def declare(node: Any, name: str, default: Any, description: str, *, lo: float | None = None,
+            hi: float | None = None, integer: bool = False, read_only: bool = False, extra: str = '',
+            check: Callable[[Any], str | None] | None = None, array_type: Any = None,
+            on_bad: str = 'refuse') -> Any:
+    """Declare parameter ``name`` of ``node`` and return its value.
+
+    ``lo``/``hi`` make a FloatingPointRange (IntegerRange with ``integer``),
+    which ROS checks on every set; ``extra`` is the descriptor's
+    ``additional_constraints`` text (e.g. an open bound checked by the node's
+    on-set callback); ``check(value)`` returns a problem (str) or None for the
+    start-up value; ``array_type`` (a ``Parameter.Type``) types an empty-list
+    default (``[]`` alone would be a BYTE_ARRAY).
+    """
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
+                               additional_constraints=extra)
+    if lo is not None or hi is not None:
+        if integer:
+            desc.integer_range = [IntegerRange(from_value=int(lo if lo is not None else -2**62),
+                                               to_value=int(hi if hi is not None else 2**62), step=1)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(lo if lo is not None else -sys.float_info.max),
+                to_value=float(hi if hi is not None else sys.float_info.max), step=0.0)]
+    kind = _float_kind(default)
+    if kind is not None:
+        _numeric_registry(node)[name] = kind
+        overrides = getattr(node, '_parameter_overrides', None)   # rclpy keeps -p / params-file values here
+        if isinstance(overrides, dict) and name in overrides:
+            overrides[name] = _convert(overrides[name], kind)
+    typed = array_type if (array_type is not None and isinstance(default, (list, tuple)) and not default) else None
+    try:
+        value = _declare(node, name, default, desc, typed, ignore_override=False)
+        problem = check(value) if check is not None else None
+    except Exception as exc:  # rclpy's InvalidParameter{Value,Type}Exception, TypeError
+        problem = _reason(exc)
+        _undeclare(node, name)
+    else:
+        if problem is not None:
+            _undeclare(node, name)
+    if problem is None:
+        return value
+    if on_bad == 'refuse':
+        raise ValueError(f'parameter {name}: {problem}')
+    node.get_logger().warning(f'parameter {name}: refused ({problem}); using the default {default!r}')
+    return _declare(node, name, default, desc, typed, ignore_override=True)
+
+
+def _declare(node: Any, name: str, default: Any, desc: Any, typed: Any, ignore_override: bool) -> Any:
+    Parameter = _types()
+    if typed is not None:
+        value = node.declare_parameter(name, typed, desc, ignore_override=ignore_override).value
+        if value is None:    # no override: the typed parameter is still unset
+            node.set_parameters([Parameter(name, typed, list(default))])
+            value = list(default)
+        return value
+    return node.declare_parameter(name, default, desc, ignore_override=ignore_override).value
+
+
+def _undeclare(node: Any, name: str) -> None:
+    try:
+        node.undeclare_parameter(name)
+    except Exception:  # noqa: BLE001 - it was not declared
+        pass
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text
