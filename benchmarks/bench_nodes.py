@@ -1,16 +1,23 @@
-"""Benchmarks of the simulator and coil driver nodes (real processes, own ROS domain).
+"""Benchmarks of the simulator with the recorder and a controller-like client (real processes).
 
-    .venv/bin/python benchmarks/bench_nodes.py [--quick]
+    .venv/bin/python benchmarks/bench_nodes.py [--quick] [--sim-seconds S] [--only fast|rt] ...
 
-1. real-time factor as fast as possible, all topics at 1 kHz, simulator + coil driver;
-2. the same with the recorder (all topics) and back-pressure, checking nothing was lost;
-3. timing in real-time mode (real_time_factor 1): factor and jitter of /clock as a client
-   receives it, next to the jitter of a plain Python sleep loop on the same machine;
-4. start-up time: process start to the first /clock received by a client (cached map).
+1. **The matrix**, side by side, each case once quiet and once with two busy-loop processes
+   (``python -c 'while True: pass'`` x2) beside it: simulator (+ coil driver) alone;
+   + recorder (every topic); + recorder + an outside controller-like client
+   (``test/controller_client.py``: default-QoS subscriptions with a Python callback per message
+   on /clock, pose, pitch, resisting force, coil/force; coil/amplitude at 20 Hz); each as fast as
+   possible and at real_time_factor 1.  Printed: real-time factor (the simulator's own mean over
+   the run), ticks published / recorded (the bag read back) / lost, recorder drops (sequence gaps),
+   tick lateness p50/p99 (real-time mode), the client's share of /clock, the CPU seconds per process.
+2. **Start-up**: process start to the first /clock at a running client (cached map), with its
+   parts as the simulator reports them (imports, first /clock, map, dynamics) and the rest
+   (DDS discovery).
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import re
@@ -26,97 +33,173 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'default.yaml'
-DOMAIN = 70 + (os.getpid() + 15) % 30
+CLIENT = REPO / 'test' / 'controller_client.py'
+DOMAIN = int(os.environ.get('CAPSULE_BENCH_DOMAIN_ID', 70 + (os.getpid() + 15) % 30))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED='1')
-LATENESS = re.compile(r'lateness .*? ms, p99 .*? ms, max .*? ms')
+ENV.pop('ROS_LOCALHOST_ONLY', None)
+LATENESS = re.compile(r'lateness .*? over (\d+) ticks: p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms')
 STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(mean real-time factor ([\d.]+)\)'
                    r'.*handshake waits: (\d+), real-time overruns: (\d+)')
+STARTUP = re.compile(r'start-up \(s after process start\): (.*)')
+DROPS = re.compile(r'lost on their way (\d+)')
+NODE_NAMES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
-def node(name: str, params: dict[str, object], log: Path) -> subprocess.Popen:
-    node_name = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}[name]
+def param_text(v: object) -> str:
+    return ('true' if v else 'false') if isinstance(v, bool) else repr(v) if isinstance(v, float) else str(v)
+
+
+def node(name: str, params: dict[str, object], log: Path, params_file: bool = True) -> subprocess.Popen:
     args = []
     for k, v in params.items():
-        text = ('true' if v else 'false') if isinstance(v, bool) else repr(v) if isinstance(v, float) else str(v)
-        args += ['-p', f'{node_name}:{k}:={text}']
-    return subprocess.Popen([sys.executable, '-m', f'capsule_ros.nodes.{name}', '--ros-args', '--params-file',
-                             str(CONFIG), *args], env=ENV, cwd=str(REPO), stdout=open(log, 'wb'),
-                            stderr=subprocess.STDOUT, start_new_session=True)
+        args += ['-p', f'{NODE_NAMES[name]}:{k}:={param_text(v)}']
+    pf = ['--params-file', str(CONFIG)] if params_file else []
+    return subprocess.Popen([sys.executable, '-m', f'capsule_ros.nodes.{name}', '--ros-args', *pf, *args],
+                            env=ENV, cwd=str(REPO), stdout=open(log, 'wb'), stderr=subprocess.STDOUT,
+                            start_new_session=True)
 
 
-def stop(p: subprocess.Popen) -> None:
+def stop(p: subprocess.Popen, timeout: float = 15.0) -> None:
     if p.poll() is None:
         p.send_signal(signal.SIGINT)
         try:
-            p.wait(10)
+            p.wait(timeout)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
 
 
-def sim_stats(log: Path) -> dict[str, float]:
-    m = STATS.search(log.read_text())
-    if not m:
-        raise RuntimeError(f'no statistics line in {log}:\n{log.read_text()[-2000:]}')
-    n, t, wall, rtf, waits, over = m.groups()
-    return {'ticks': int(n), 'sim_time': float(t), 'wall': float(wall), 'rtf': float(rtf),
-            'handshake_waits': int(waits), 'overruns': int(over)}
-
-
-def bench_fast(tmp: Path, sim_seconds: float) -> dict[str, float]:
-    log = tmp / 'fast_sim.log'
-    sim = node('simulator', {'real_time_factor': 0.0, 'end_time': sim_seconds}, log)
-    drv = node('coil_driver', {'amplitude': 0.025}, tmp / 'fast_drv.log')
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a live process [s]."""
     try:
-        sim.wait(timeout=600)
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return float('nan')
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class Busy:
+    """Two CPU-bound processes (``python -c 'while True: pass'``) while the context is open."""
+
+    def __init__(self, n: int = 2) -> None:
+        self.n = n
+        self.procs: list[subprocess.Popen] = []
+
+    def __enter__(self) -> 'Busy':
+        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(self.n)]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for p in self.procs:
+            p.kill()
+        for p in self.procs:
+            p.wait()
+
+
+def sim_stats(log: Path) -> dict[str, object]:
+    text = log.read_text()
+    m = STATS.search(text)
+    if not m:
+        raise RuntimeError(f'no statistics line in {log}:\n{text[-3000:]}')
+    n, t, wall, rtf, waits, over = m.groups()
+    out: dict[str, object] = {'ticks': int(n), 'sim_time': float(t), 'wall': float(wall), 'rtf': float(rtf),
+                              'handshake_waits': int(waits), 'overruns': int(over)}
+    lm = LATENESS.search(text)
+    if lm:
+        out['late_p50'], out['late_p99'], out['late_max'] = (float(lm.group(k)) for k in (2, 3, 4))
+    out['warnings'] = [line for line in text.splitlines() if 'cannot keep up' in line]
+    return out
+
+
+def run_case(tmp: Path, tag: str, rtf: float, recorder: bool, client: bool, sim_seconds: float,
+             sim_params: dict[str, object]) -> dict[str, object]:
+    """One run: (recorder) + simulator + coil driver (+ client) until end_time; figures of the run."""
+    d = tmp / tag
+    d.mkdir()
+    procs: dict[str, subprocess.Popen] = {}
+    bag = d / 'run.mcap'
+    cpu: dict[str, float] = {}
+    try:
+        if recorder:
+            procs['recorder'] = node('recorder', {'output': str(bag)}, d / 'recorder.log', params_file=False)
+        params = {'real_time_factor': rtf, 'end_time': sim_seconds, 'wait_for_recorder': recorder, **sim_params}
+        procs['simulator'] = node('simulator', params, d / 'simulator.log')
+        procs['coil_driver'] = node('coil_driver', {'amplitude': 0.025}, d / 'coil_driver.log')
+        if client:
+            procs['client'] = subprocess.Popen([sys.executable, str(CLIENT)], env=ENV, cwd=str(REPO),
+                                               stdout=open(d / 'client.log', 'wb'), stderr=subprocess.STDOUT,
+                                               start_new_session=True)
+        sim = procs['simulator']
+        last = {}
+        deadline = time.monotonic() + 60 + 20 * sim_seconds
+        while sim.poll() is None and time.monotonic() < deadline:
+            last = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+            time.sleep(0.2)
+        if sim.poll() is None:
+            raise RuntimeError(f'{tag}: the simulator did not finish')
+        cpu = last
     finally:
-        stop(drv)
-        stop(sim)
-    return sim_stats(log)
+        for k in ('client', 'coil_driver', 'simulator', 'recorder'):
+            if k in procs:
+                cpu_end = cpu_seconds(procs[k].pid)
+                if k != 'simulator' and cpu_end == cpu_end:
+                    cpu[k] = cpu_end
+                stop(procs[k])
+    out = sim_stats(d / 'simulator.log')
+    out['cpu'] = cpu
+    if recorder:
+        from capsule_ros.bag import summary
+        counts = {name: t.message_count for name, t in summary(bag).topics.items()}
+        out['recorded'] = counts.get('/capsule/state', 0)
+        out['recorded_all'] = counts
+        m = DROPS.search((d / 'recorder.log').read_text())
+        out['rec_dropped'] = int(m.group(1)) if m else None
+    if client:
+        text = (d / 'client.log').read_text().strip().splitlines()
+        try:
+            got = json.loads(text[-1])
+            out['client_clock'] = got['received']['/clock']
+        except (IndexError, ValueError, KeyError):
+            out['client_clock'] = None
+    return out
 
 
-def bench_recorder(tmp: Path, sim_seconds: float) -> dict[str, object]:
-    from capsule_ros.bag import summary
-    bag = tmp / 'rec.mcap'
-    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.025', '--rtf', '0', '--duration',
-           str(sim_seconds), '--record', str(bag), '--log-dir', str(tmp / 'rec_logs'), '--domain-id', str(DOMAIN),
-           '--timeout', '900', '--config', str(CONFIG)]
-    subprocess.run(cmd, env=ENV, cwd=str(REPO), check=True, capture_output=True, timeout=1000)
-    stats = sim_stats(tmp / 'rec_logs' / 'simulator.log')
-    s = summary(bag)
-    counts = {name: t.message_count for name, t in s.topics.items()}
-    stats['recorded'] = counts
-    stats['lost_state'] = stats['ticks'] - counts.get('/capsule/state', 0)
-    return stats
+def fmt_case(label: str, r: dict[str, object]) -> str:
+    rec = r.get('recorded')
+    lost = '' if rec is None else f', recorded {rec}, lost {int(r["ticks"]) - int(rec)}'
+    if r.get('rec_dropped') is not None:
+        lost += f', recorder drops {r["rec_dropped"]}'
+    late = (f', lateness p50 {r["late_p50"]:.2f} ms p99 {r["late_p99"]:.2f} ms max {r["late_max"]:.1f} ms'
+            if 'late_p50' in r else '')
+    cl = f', client got {r["client_clock"]}/{r["ticks"]} /clock' if r.get('client_clock') is not None else ''
+    cpu = ' cpu[s] ' + ' '.join(f'{k[:3]} {v:.1f}' for k, v in r['cpu'].items())
+    warn = f'  WARNING x{len(r["warnings"])}: {r["warnings"][-1].split("]: ")[-1]}' if r['warnings'] else ''
+    return (f'{label}: rtf {r["rtf"]:.3f}, published {r["ticks"]}{lost}{late}, overruns {r["overruns"]}{cl};'
+            f'{cpu}{warn}')
 
 
+# ------------------------------------------------------------------------------------------ start-up
 class ClockListener:
-    """A client: /clock with the default QoS, receive times from perf_counter."""
+    """A client: /clock with the default QoS, receive times from time.time()."""
 
-    def __init__(self, rt_priority: int = 0) -> None:
+    def __init__(self) -> None:
         import rclpy
-        self.rt_priority = rt_priority
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN)
         self.node = rclpy.create_node('bench_clock', context=self.ctx)
-        self.recv: list[tuple[float, int]] = []
-        self.node.create_subscription(Clock, '/clock', self._cb, 10)
+        self.recv: list[float] = []
+        self.node.create_subscription(Clock, '/clock', lambda m: self.recv.append(time.time()), 10)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
-    def _cb(self, m) -> None:
-        self.recv.append((time.perf_counter(), m.clock.sec * 1_000_000_000 + m.clock.nanosec))
-
     def _spin(self) -> None:
-        if self.rt_priority:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
         try:
             self.ex.spin()
         except Exception:  # noqa: BLE001
@@ -130,106 +213,96 @@ class ClockListener:
         self.thread.join(3)
 
 
-def sleep_loop_jitter(seconds: float = 5.0) -> dict[str, float]:
-    """Lateness of a plain absolute-deadline sleep loop at 1 kHz: the machine's own jitter."""
-    t0 = time.perf_counter()
-    late = []
-    dl = t0
-    while time.perf_counter() - t0 < seconds:
-        dl += 0.001
-        d = dl - time.perf_counter()
-        if d > 0:
-            time.sleep(d)
-        late.append(time.perf_counter() - dl)
-    a = np.array(late) * 1e3
-    return {'p50_ms': float(np.percentile(a, 50)), 'p99_ms': float(np.percentile(a, 99)), 'max_ms': float(a.max())}
-
-
-def bench_realtime(tmp: Path, wall_seconds: float, prio: int = 0) -> dict[str, float]:
-    lis = ClockListener(prio)
-    sim = node('simulator', {'real_time_factor': 1.0, 'realtime_priority': prio}, tmp / 'rt_sim.log')
-    drv = node('coil_driver', {'amplitude': 0.025}, tmp / 'rt_drv.log')
-    try:
-        t0 = time.monotonic()
-        while not lis.recv and time.monotonic() - t0 < 60:
-            time.sleep(0.01)
-        time.sleep(1.0 + wall_seconds)
-    finally:
-        stop(drv)
-        stop(sim)
-        lis.close()
-    a = np.array(lis.recv, dtype=np.float64)
-    a = a[a[:, 1] >= 1e9]                       # skip the first second (start-up transients)
-    w, s = a[:, 0], a[:, 1] * 1e-9
-    factor = (s[-1] - s[0]) / (w[-1] - w[0])
-    ideal = w[0] + (s - s[0])                   # where each tick belongs at exactly 1.0
-    err = (w - ideal)
-    err -= np.median(err)                       # constant transport latency does not count
-    ab = np.abs(err) * 1e3
-    out = {'factor': float(factor), 'ticks_received': int(len(a)),
-           'jitter_p50_ms': float(np.percentile(ab, 50)), 'jitter_p99_ms': float(np.percentile(ab, 99)),
-           'jitter_max_ms': float(ab.max())}
-    out.update({f'sim_{k}': v for k, v in sim_stats(tmp / 'rt_sim.log').items()})
-    m = LATENESS.search((tmp / 'rt_sim.log').read_text())
-    out['sim_lateness'] = m.group(0) if m else 'n/a'
-    return out
-
-
-def bench_startup(tmp: Path, repeats: int) -> list[float]:
+def bench_startup(tmp: Path, repeats: int) -> list[dict[str, float]]:
     """One long-lived client; each repeat starts a fresh simulator + coil driver."""
-    times = []
+    out = []
     lis = ClockListener()
     time.sleep(1.0)
     try:
         for k in range(repeats):
             lis.recv.clear()
-            t0 = time.perf_counter()
-            sim = node('simulator', {'real_time_factor': 1.0}, tmp / f'st_sim{k}.log')
+            t0 = time.time()
+            log = tmp / f'st_sim{k}.log'
+            sim = node('simulator', {'real_time_factor': 1.0}, log)
             drv = node('coil_driver', {'amplitude': 0.025}, tmp / f'st_drv{k}.log')
             try:
-                while not lis.recv and time.perf_counter() - t0 < 60:
+                while not lis.recv and time.time() - t0 < 60:
                     time.sleep(0.001)
-                times.append(lis.recv[0][0] - t0 if lis.recv else float('nan'))
+                first = lis.recv[0] - t0 if lis.recv else float('nan')
+                deadline = time.time() + 20
+                while not STARTUP.search(log.read_text()) and time.time() < deadline:
+                    time.sleep(0.05)
             finally:
                 stop(drv)
                 stop(sim)
+            parts = {'first /clock at the client': first}
+            m = STARTUP.search(log.read_text())
+            if m:
+                for item in m.group(1).split(','):
+                    key, _, value = item.strip().rpartition(' ')
+                    parts[key] = float(value)
+            out.append(parts)
             time.sleep(1.0)
     finally:
         lis.close()
-    return times
+    return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='shorter runs')
+    ap.add_argument('--sim-seconds', type=float, help='simulated seconds per case (default 10, quick 4)')
+    ap.add_argument('--only', choices=('fast', 'rt'), help='only as fast as possible / only real time')
+    ap.add_argument('--no-load', action='store_true', help='quiet runs only')
+    ap.add_argument('--load-only', action='store_true', help='loaded runs only')
+    ap.add_argument('--cases', default='alone,recorder,client', help='comma list of alone, recorder, client')
+    ap.add_argument('--no-startup', action='store_true')
+    ap.add_argument('--keep', metavar='DIR', help='keep the logs and recordings in DIR (default: a temporary directory)')
+    ap.add_argument('-p', '--sim-param', action='append', default=[], metavar='NAME=VALUE',
+                    help='extra simulator parameter (repeatable), e.g. recorder_lead=8')
     opts = ap.parse_args()
-    q = opts.quick
+    seconds = opts.sim_seconds or (4.0 if opts.quick else 10.0)
+    sim_params: dict[str, object] = {}
+    for item in opts.sim_param:
+        k, _, v = item.partition('=')
+        sim_params[k] = v
+    loads = [False] if opts.no_load else [True] if opts.load_only else [False, True]
+    modes = {'fast': 0.0, 'rt': 1.0}
+    if opts.only:
+        modes = {opts.only: modes[opts.only]}
+    cases = {'alone': (False, False), 'recorder': (True, False), 'client': (True, True)}
+    wanted = [c for c in opts.cases.split(',') if c]
     with tempfile.TemporaryDirectory(prefix='bench_nodes_') as td:
-        tmp = Path(td)
+        tmp = Path(opts.keep or td)
+        tmp.mkdir(parents=True, exist_ok=True)
         print(f'machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, '
-              f'load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID={DOMAIN}', flush=True)
-        fast = bench_fast(tmp, 10.0 if q else 30.0)
-        print(f'[fast] simulator + coil driver, 1 kHz, all topics: {fast["sim_time"]:.1f} s sim in '
-              f'{fast["wall"]:.2f} s wall -> real-time factor {fast["rtf"]:.2f} (goal >= 5); '
-              f'handshake waits {fast["handshake_waits"]}', flush=True)
-        rec = bench_recorder(tmp, 3.0 if q else 10.0)
-        print(f'[fast+recorder] back-pressure on: {rec["sim_time"]:.1f} s sim in {rec["wall"]:.2f} s wall -> '
-              f'real-time factor {rec["rtf"]:.2f}; ticks published {rec["ticks"]}, state messages lost '
-              f'{rec["lost_state"]}; recorded per topic {rec["recorded"]}', flush=True)
-        base = sleep_loop_jitter(3.0 if q else 5.0)
-        print(f'[baseline] plain Python 1 kHz sleep loop lateness: p50 {base["p50_ms"]:.3f} ms, p99 '
-              f'{base["p99_ms"]:.3f} ms, max {base["max_ms"]:.3f} ms (load {os.getloadavg()[0]:.2f})', flush=True)
-        for prio in (0, 50):
-            rt = bench_realtime(tmp, 5.0 if q else 20.0, prio)
-            how = 'normal scheduling' if not prio else f'realtime_priority {prio} (client thread SCHED_FIFO too)'
-            print(f'[real-time, {how}] factor {rt["factor"]:.4f} (goal 1.00 +- 0.01) over {rt["ticks_received"]} '
-                  f'ticks; /clock jitter at a client: p50 {rt["jitter_p50_ms"]:.3f} ms, p99 '
-                  f'{rt["jitter_p99_ms"]:.3f} ms (goal <= 1 ms), max {rt["jitter_max_ms"]:.3f} ms; simulator '
-                  f'overruns {rt["sim_overruns"]}; inside the simulator: tick {rt["sim_lateness"]}', flush=True)
-        st = bench_startup(tmp, 2 if q else 5)
-        print(f'[start-up] process start to first /clock at a running client (cached map; the first repeat includes '
-              f'the client\'s first discovery): '
-              f'{", ".join(f"{x:.2f}" for x in st)} s; median {np.median(st):.2f} s (goal <= 2 s)', flush=True)
+              f'load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID={DOMAIN}; {time.strftime("%Y-%m-%d %H:%M %Z")}'
+              f'; {seconds:g} s of simulation per case; extra simulator parameters {sim_params or "none"}',
+              flush=True)
+        for mode, rtf in modes.items():
+            for case in wanted:
+                rec, client = cases[case]
+                for loaded in loads:
+                    tag = f'{mode}-{case}-{"busy" if loaded else "quiet"}'
+                    label = (f'[{"as fast as possible" if rtf == 0 else "real_time_factor 1"}, '
+                             f'{"simulator alone" if case == "alone" else "+ recorder" if case == "recorder" else "+ recorder + client"}, '
+                             f'{"2 busy processes" if loaded else "quiet"}]')
+                    try:
+                        if loaded:
+                            with Busy():
+                                r = run_case(tmp, tag, rtf, rec, client, seconds, sim_params)
+                        else:
+                            r = run_case(tmp, tag, rtf, rec, client, seconds, sim_params)
+                        print(fmt_case(label, r), flush=True)
+                    except RuntimeError as exc:
+                        print(f'{label}: FAILED {exc}', flush=True)
+        if not opts.no_startup:
+            st = bench_startup(tmp, 2 if opts.quick else 5)
+            for k, parts in enumerate(st):
+                print(f'[start-up {k}] ' + ', '.join(f'{key} {v:.2f} s' for key, v in parts.items()), flush=True)
+            firsts = [p['first /clock at the client'] for p in st]
+            print(f'[start-up] process start to first /clock at a running client (cached map): median '
+                  f'{np.median(firsts):.2f} s (goal <= 2 s)', flush=True)
         print(f'load average at the end: {os.getloadavg()[0]:.2f}')
     return 0
 

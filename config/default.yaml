@@ -33,7 +33,9 @@ capsule_simulator:
     publish_rate: 1000.0        # [Hz of simulation time]
     real_time_factor: 1.0       # 0 = as fast as possible
     coil_sync: true             # never integrate past the latest coil/force stamp (deterministic)
-    recorder_lead: 8            # back-pressure: max. ticks ahead of capsule_recorder/progress (0: off)
+    recorder_lead: 250          # back-pressure window: ticks ahead of capsule_recorder/progress (0: off)
+    backpressure: "wait"        # recorder too slow: "wait" (lose nothing) or "drop" (keep real time)
+    history_depth: 1000         # keep-last depth of the per-tick publishers (>= recorder_lead)
     wait_for_recorder: false    # hold at t = 0 until a recorder subscribes
     end_time: 0.0               # stop and exit at this sim time [s] (0: run forever)
     realtime_priority: 0        # SCHED_FIFO priority of the loop thread in real-time mode (0: off)

@@ -18,7 +18,8 @@ import pytest
 from conftest import stamp_ns, wait_until
 
 from capsule_ros.model.params import CapsuleParams
-from capsule_ros.nodes._simcore import STATE_NAMES
+from capsule_ros.nodes.simulator import DEFAULT_DEPTH
+from capsule_ros.sim.contract import STATE_NAMES
 
 NS = 1_000_000_000
 P = CapsuleParams()
@@ -26,6 +27,8 @@ FOLD = P.folds[0]
 CLEAR = FOLD.x_b + FOLD.w + P.L + P.R     # tail sphere beyond the fold
 MUG = P.mu * P.G
 I = {n: k for k, n in enumerate(STATE_NAMES)}
+#: a collector that plays the recorder (probe.backpressure) keeps what the simulator's window holds
+DEEP = DEFAULT_DEPTH
 
 
 def _msgs():
@@ -39,13 +42,14 @@ def _msgs():
 
 def state_collector(probe):
     JointState = _msgs()[3]
-    return probe.collect('capsule/state', JointState, keep=lambda m: (stamp_ns(m), list(m.name), list(m.position)),
+    return probe.collect('capsule/state', JointState, DEEP,
+                         keep=lambda m: (stamp_ns(m), list(m.name), list(m.position)),
                          stamp=stamp_ns)
 
 
 def clock_collector(probe):
     Clock = _msgs()[0]
-    return probe.collect('/clock', Clock, keep=stamp_ns, stamp=stamp_ns)
+    return probe.collect('/clock', Clock, DEEP, keep=stamp_ns, stamp=stamp_ns)
 
 
 def start_sim(launch, probe, sim_params=None, drv_params=None, driver=True):
@@ -71,17 +75,17 @@ def test_forward_motion_crosses_fold_with_contract_signs_and_units(launch, probe
     end = 0.4
     st = state_collector(probe)
     clk = clock_collector(probe)
-    pose = probe.collect('capsule/pose', PoseStamped, stamp=stamp_ns,
+    pose = probe.collect('capsule/pose', PoseStamped, DEEP, stamp=stamp_ns,
                          keep=lambda m: (stamp_ns(m), m.header.frame_id, m.pose.position.x, m.pose.position.y,
                                          m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y,
                                          m.pose.orientation.z, m.pose.orientation.w))
-    wr = probe.collect('capsule/resisting_force', WrenchStamped, stamp=stamp_ns,
+    wr = probe.collect('capsule/resisting_force', WrenchStamped, DEEP, stamp=stamp_ns,
                        keep=lambda m: (stamp_ns(m), m.header.frame_id, m.wrench.force.x, m.wrench.force.y,
                                        m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z))
     # Float64 has no stamp: the k-th pitch is tick k (1 kHz from 0), which lets the probe's
-    # back-pressure cover this topic too (else a fast simulator overruns its keep-last-10 queue)
+    # back-pressure cover this topic too (else a fast simulator could overrun its queue)
     ticks = itertools.count()
-    pitch = probe.collect('capsule/pitch', Float64, keep=lambda m: m.data,
+    pitch = probe.collect('capsule/pitch', Float64, DEEP, keep=lambda m: m.data,
                           stamp=lambda m: next(ticks) * 1_000_000)
     force = probe.collect('coil/force', WrenchStamped, keep=lambda m: (stamp_ns(m), m.wrench.force.x))
     events = probe.collect('capsule/impacts', DiagnosticArray,

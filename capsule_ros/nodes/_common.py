@@ -1,16 +1,36 @@
-"""Small pieces every capsule_ros node shares: environment, start-up, parameters, a clean exit."""
+"""Small pieces every capsule_ros node shares: environment, start-up, a clean exit, stamps.
+
+Parameters are declared with :func:`capsule_ros.nodes.params.declare`.
+"""
 from __future__ import annotations
 
 import math
 import os
 import sys
+import tempfile
 from typing import Any, Callable, Sequence
 
-__all__ = ['prepare_environment', 'run_node', 'declare', 'stamp_ns', 'ns_to_time', 'finite_float',
-           'DEFAULT_QOS_DEPTH']
+__all__ = ['prepare_environment', 'run_node', 'side_node', 'process_age', 'stamp_ns', 'ns_to_time',
+           'finite_float', 'FASTDDS_PROFILE']
 
-#: every contract topic uses the default QoS: reliable, volatile, keep last 10
-DEFAULT_QOS_DEPTH = 10
+#: Fast DDS profile of every capsule_ros node process (unless the user gives one with
+#: ``FASTRTPS_DEFAULT_PROFILES_FILE``).  Reliable writers send a heartbeat ("what I sent so far")
+#: every 50 ms instead of Fast DDS's default 3 s.  A sample that the shared-memory transport
+#: dropped (a reader's port full while its process had no CPU) is re-sent only after the reader
+#: learns of it from a heartbeat; small messages (/clock, capsule/pitch) carry none piggybacked,
+#: so with the default such a drop stalled a topic for up to 3 s and with it the recorder's
+#: progress and the simulator (benchmarks/RESULTS-nodes.md).  QoS (reliability, durability,
+#: history) still comes from ROS, so every default client matches as before.
+FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="capsule_ros_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+'''
+_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
 def prepare_environment() -> None:
@@ -39,12 +59,20 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    profile = _write_fastdds_profile()
     node = None
-    executor = executor_factory() if executor_factory else SingleThreadedExecutor()
     code = 0
     try:
-        node = factory()
+        rclpy.init(args=list(args) if args is not None else sys.argv)
+        executor = executor_factory() if executor_factory else SingleThreadedExecutor()
+    except BaseException:
+        _remove_fastdds_profile(profile)
+        raise
+    try:
+        try:
+            node = factory()     # Fast DDS reads the profile when the first node is made
+        finally:
+            _remove_fastdds_profile(profile)
         executor.add_node(node)
         spin_with = getattr(node, 'spin_with', None)
         if callable(spin_with):
@@ -73,34 +101,51 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
     return code
 
 
-def declare(node: Any, name: str, default: Any, description: str, *, lo: float | None = None,
-            hi: float | None = None, integer: bool = False, read_only: bool = False,
-            extra: str = '') -> Any:
-    """Declare one parameter with a descriptor (and range); a bad given value -> ValueError.
+def _write_fastdds_profile() -> str | None:
+    """:data:`FASTDDS_PROFILE` as a temporary file named in the environment (Fast DDS only, and only
+    when the user has no profile of their own); returns its path, to delete once the node exists."""
+    if any(os.environ.get(k) for k in _PROFILE_VARS):
+        return None
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
+        return None
+    fd, path = tempfile.mkstemp(prefix='capsule_ros_fastdds_', suffix='.xml')
+    with os.fdopen(fd, 'w') as f:
+        f.write(FASTDDS_PROFILE)
+    os.environ[_PROFILE_VARS[0]] = path
+    return path
 
-    ``lo``/``hi`` make a FloatingPointRange (or IntegerRange with ``integer``),
-    which ROS checks on every set; stricter checks (open bounds, consistency)
-    belong in the node's on-set callback.
+
+def _remove_fastdds_profile(path: str | None) -> None:
+    if path is not None:
+        os.environ.pop(_PROFILE_VARS[0], None)
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+def side_node(node: Any, suffix: str) -> Any:
+    """A node beside ``node`` (same context and namespace) that no executor spins.
+
+    Its subscriptions are taken by a thread of the owner (``handle.take_message``),
+    so nothing wakes up an executor per message: rclpy's executor costs far more
+    per wake-up than a take costs per message (benchmarks/RESULTS-recorder.md).
     """
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-    from rclpy.exceptions import ParameterException
+    from rclpy.node import Node
+    return Node(f'{node.get_name()}_{suffix}', namespace=node.get_namespace(), context=node.context,
+                use_global_arguments=False, enable_rosout=False, start_parameter_services=False)
 
-    desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
-                               additional_constraints=extra)
-    if lo is not None or hi is not None:
-        if integer:
-            desc.integer_range = [IntegerRange(from_value=int(lo if lo is not None else -2**62),
-                                               to_value=int(hi if hi is not None else 2**62), step=1)]
-        else:
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=float(lo if lo is not None else -sys.float_info.max),
-                to_value=float(hi if hi is not None else sys.float_info.max), step=0.0)]
+
+def process_age() -> float | None:
+    """Seconds since this process started (Linux ``/proc``; None elsewhere), for start-up timings."""
     try:
-        return node.declare_parameter(name, default, desc).value
-    except ParameterException as exc:
-        raise ValueError(f'parameter {name}: {exc}') from None
-    except TypeError as exc:  # pragma: no cover - rclpy raises this for some type mismatches
-        raise ValueError(f'parameter {name}: {exc}') from None
+        with open('/proc/self/stat') as f:
+            start_ticks = int(f.read().rsplit(')', 1)[1].split()[19])
+        with open('/proc/uptime') as f:
+            uptime = float(f.read().split()[0])
+        return uptime - start_ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def finite_float(value: Any) -> float | None:

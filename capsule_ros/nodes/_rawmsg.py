@@ -1,4 +1,4 @@
-"""Fast publishing of fixed-layout messages as serialized CDR bytes.
+"""Fast publishing (and reading) of fixed-layout messages as serialized CDR bytes.
 
 ``rclpy`` publishes ``bytes`` as an already serialized message.  For a message
 whose layout does not change between ticks (same frame_id, same sequence
@@ -17,9 +17,16 @@ from typing import Any, Sequence
 
 from rclpy.serialization import deserialize_message, serialize_message
 
-__all__ = ['RawTemplate']
+__all__ = ['RawTemplate', 'clock_ns']
 
-_KINDS = {'i': 'i', 'I': 'I', 'd': 'd'}
+_CLOCK_LE = struct.Struct('<iI')
+_CLOCK_BE = struct.Struct('>iI')
+
+
+def clock_ns(data: bytes) -> int:
+    """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock (either byte order)."""
+    sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def _resolve(msg: Any, path: str) -> tuple[Any, str]:

@@ -40,7 +40,6 @@ from __future__ import annotations
 import importlib
 import os
 import re
-import struct
 import sys
 import threading
 import time
@@ -48,8 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -58,13 +56,15 @@ from std_srvs.srv import Trigger
 
 from capsule_ros.bag import (BagExistsError, MessageDefinitionError, SplitBagWriter, TopicInfo,
                              qos_profiles_yaml)
-from capsule_ros.nodes._common import run_node
+from capsule_ros.nodes._common import run_node, side_node
+from capsule_ros.nodes.params import declare
+from capsule_ros.sim import contract
 
 __all__ = ['Recorder', 'main', 'default_output_path']
 
-CLOCK_TOPIC = '/clock'
-_CLOCK_LE = struct.Struct('<iI')
-_CLOCK_BE = struct.Struct('>iI')
+CLOCK_TOPIC = contract.CLOCK
+#: a warning about messages lost on their way at most this often [s]
+LOSS_WARNING_PERIOD = 2.0
 
 
 def default_output_path(directory: Path | None = None) -> Path:
@@ -92,19 +92,23 @@ class _Topic:
     type: str
     channel_id: int
     subscription: Any = None
+    single_writer: bool = True   #: one publisher: gaps in its sequence numbers are losses
+    last_seq: int = -1           #: sequence number of the latest message taken
 
 
 class Recorder(Node):
     """Records the selected topics of the graph into one MCAP file per run (or split files)."""
 
     def __init__(self) -> None:
-        super().__init__('capsule_recorder')
+        super().__init__(contract.RECORDER_NODE)
         self._declare_parameters()
         self._topics: dict[str, _Topic] = {}
         self._failed: dict[str, str] = {}  # topic -> why it cannot be recorded (warned once)
         self._received = 0
         self._written = 0
         self._dropped_paused = 0
+        self._lost = 0               # gaps in the publishers' sequence numbers: lost on the way
+        self._lost_warned = (0, 0.0)
         self._write_errors = 0
         self._paused = False
         self._closed = False
@@ -117,8 +121,10 @@ class Recorder(Node):
 
         output = self.get_parameter('output').value
         path = Path(output).expanduser() if output else default_output_path()
+        if not path.parent.is_dir():
+            raise ValueError(f'parameter output: the directory {path.parent} does not exist (the recorder '
+                             'does not create directories; make it first)')
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = SplitBagWriter(
                 path, max_bytes=self._max_bag_size,
                 max_duration_ns=int(self._max_bag_duration * 1e9),
@@ -156,10 +162,7 @@ class Recorder(Node):
         if self._poll_period > 0:
             # Subscriptions live on a node no executor knows: nothing wakes up per message,
             # the poll thread takes everything queued every poll_period s.
-            self._sub_node = Node(f'{self.get_name()}_subscriptions',
-                                  namespace=self.get_namespace(), context=self.context,
-                                  use_global_arguments=False, enable_rosout=False,
-                                  start_parameter_services=False)
+            self._sub_node = side_node(self, 'subscriptions')
             self._poll_thread = threading.Thread(target=self._poll_loop, name='recorder_poll',
                                                  daemon=True)
         else:  # event mode: a late progress publication needs a timer
@@ -172,77 +175,32 @@ class Recorder(Node):
             self._poll_thread.start()
 
     # -- parameters ------------------------------------------------------------------------
-    def _declare(self, name: str, default: Any, description: str,
-                 check: Callable[[Any], str | None] | None = None, **descriptor: Any) -> Any:
-        """Declare; a refused override (range, type, ``check``) falls back to the default."""
-        desc = ParameterDescriptor(description=description, **descriptor)
-        try:
-            value = self._declare_one(name, default, desc, ignore_override=False)
-            problem = check(value) if check else None
-        except Exception as exc:  # rclpy's InvalidParameter{Value,Type}Exception
-            value, problem = None, str(exc)
-            self._undeclare_quietly(name)
-        if problem is not None:
-            self.get_logger().warning(f'parameter {name}: refused ({problem}); using the default '
-                                      f'{default!r}')
-            self._undeclare_quietly(name)
-            value = self._declare_one(name, default, desc, ignore_override=True)
-        return value
-
-    def _declare_one(self, name: str, default: Any, desc: ParameterDescriptor,
-                     ignore_override: bool) -> Any:
-        if isinstance(default, list):  # [] would be typed BYTE_ARRAY: declare the type instead
-            value = self.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc,
-                                           ignore_override=ignore_override).value
-            if value is None:
-                self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, list(default))])
-                value = list(default)
-            return value
-        return self.declare_parameter(name, default, desc, ignore_override=ignore_override).value
-
-    def _undeclare_quietly(self, name: str) -> None:
-        try:
-            self.undeclare_parameter(name)
-        except Exception:
-            pass
-
     def _declare_parameters(self) -> None:
-        big = 2**62
-        self._declare('output', '', 'path of the .mcap file to write (empty: '
-                      'capsule_<YYYYmmdd-HHMMSS>.mcap in the cwd); never overwritten',
-                      read_only=True)
-        self._declare('topics', [], 'topic names to record; empty (and topics_regex empty) = all',
-                      check=_check_topic_list, type=ParameterType.PARAMETER_STRING_ARRAY)
-        self._declare('topics_regex', '', 'record also topics this Python regex finds (re.search)',
-                      check=_check_regex)
-        self._declare('exclude_regex', '', 'never record topics this Python regex finds',
-                      check=_check_regex)
-        self._declare('include_hidden', False, 'record hidden topics (a name part starting with _)')
-        self._declare('max_bag_size', 0, 'split after this many bytes per file (0 = off)',
-                      integer_range=[IntegerRange(from_value=0, to_value=big, step=1)])
-        self._declare('max_bag_duration', 0.0, 'split after this many seconds per file (0 = off)',
-                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)])
-        self._declare('chunk_size', 1 << 20, 'MCAP chunk size in bytes (uncompressed)',
-                      integer_range=[IntegerRange(from_value=1024, to_value=1 << 28, step=1)],
-                      read_only=True)
-        self._declare('flush_period', 1.0, 'seconds between forced chunk flushes (bounds the loss '
-                      'on a crash)', floating_point_range=[FloatingPointRange(
-                          from_value=0.01, to_value=3600.0)], read_only=True)
-        self._declare('discovery_period', 0.5, 'seconds between polls of the graph for new topics',
-                      floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-                      read_only=True)
-        self._declare('queue_depth', 10000, 'subscription history depth (keep last): messages '
-                      'that may wait between two polls',
-                      integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
-                      read_only=True)
-        self._declare('poll_period', 0.0005, 'seconds between polls of the subscriptions (all '
-                      'queued messages are taken per poll); 0 = a callback per message',
-                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.1)],
-                      read_only=True)
-        self._declare('progress_period', 0.002, 'max rate of ~/progress in wall seconds '
-                      '(0 = every /clock message)',
-                      floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
-                      read_only=True)
+        """Every parameter; a refused start-up value is warned about and the default stays."""
+        def d(name: str, default: Any, description: str, **kw: Any) -> None:
+            declare(self, name, default, description, on_bad='default', **kw)
+
+        d('output', '', 'path of the .mcap file to write (empty: capsule_<YYYYmmdd-HHMMSS>.mcap in the '
+          'cwd); never overwritten; its directory must exist', read_only=True)
+        d('topics', [], 'topic names to record; empty (and topics_regex empty) = all',
+          check=_check_topic_list, array_type=Parameter.Type.STRING_ARRAY)
+        d('topics_regex', '', 'record also topics this Python regex finds (re.search)', check=_check_regex)
+        d('exclude_regex', '', 'never record topics this Python regex finds', check=_check_regex)
+        d('include_hidden', False, 'record hidden topics (a name part starting with _)')
+        d('max_bag_size', 0, 'split after this many bytes per file (0 = off)', lo=0, hi=2**62, integer=True)
+        d('max_bag_duration', 0.0, 'split after this many seconds per file (0 = off)', lo=0.0, hi=1e9)
+        d('chunk_size', 1 << 20, 'MCAP chunk size in bytes (uncompressed)', lo=1024, hi=1 << 28,
+          integer=True, read_only=True)
+        d('flush_period', 1.0, 'seconds between forced chunk flushes (bounds the loss on a crash)',
+          lo=0.01, hi=3600.0, read_only=True)
+        d('discovery_period', 0.5, 'seconds between polls of the graph for new topics', lo=0.01, hi=60.0,
+          read_only=True)
+        d('queue_depth', 10000, 'subscription history depth (keep last): messages that may wait between '
+          'two polls', lo=1, hi=100000, integer=True, read_only=True)
+        d('poll_period', 0.002, 'seconds between polls of the subscriptions (all queued messages are taken '
+          'per poll); 0 = a callback per message', lo=0.0, hi=0.1, read_only=True)
+        d('progress_period', 0.005, 'max rate of ~/progress in wall seconds (0 = every /clock message)',
+          lo=0.0, hi=1.0, read_only=True)
         self._read_parameters()
 
     def _read_parameters(self) -> None:
@@ -319,7 +277,10 @@ class Recorder(Node):
             return
         for name, types in graph:
             known = self._topics.get(name)
-            if (known is not None and known.subscription is not None) or name in self._failed:
+            if known is not None and known.subscription is not None:
+                known.single_writer = self.count_publishers(name) <= 1
+                continue
+            if name in self._failed:
                 continue
             if not self._selected(name):
                 continue
@@ -359,7 +320,8 @@ class Recorder(Node):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                         else DurabilityPolicy.VOLATILE))
         holder: list = []
-        write = self._make_writer(topic.channel_id, name == CLOCK_TOPIC)
+        topic.single_writer = len(infos) == 1
+        write = self._make_writer(topic, name == CLOCK_TOPIC)
         if self._sub_node is not None:
             topic.subscription = self._sub_node.create_subscription(
                 msg_type, name, _never_called, qos, raw=True)
@@ -389,20 +351,25 @@ class Recorder(Node):
         self._failed[name] = why
         self.get_logger().warning(f'topic {name}: cannot record it: {why}')
 
-    def _make_writer(self, channel_id: int, is_clock: bool) -> Callable[[bytes, dict], None]:
-        """What happens to one received message of a topic: count, progress, write."""
+    def _make_writer(self, topic: _Topic, is_clock: bool) -> Callable[[bytes, dict], None]:
+        """What happens to one received message of a topic: count, gaps, progress, write."""
         writer = self._writer
+        channel_id = topic.channel_id
 
         def write(data: bytes, info: dict) -> None:
             self._received += 1
+            seq = info['publication_sequence_number'] or 0
+            last = topic.last_seq
+            if seq > last + 1 and last >= 0 and topic.single_writer:
+                self._lost += seq - last - 1
+            topic.last_seq = seq     # backwards: another (or a restarted) publisher
             if is_clock:
                 self._last_clock = data
             if self._paused:
                 self._dropped_paused += 1
                 return
             try:
-                writer.write(channel_id, info['received_timestamp'], data,
-                             info['source_timestamp'], info['publication_sequence_number'] or 0)
+                writer.write(channel_id, info['received_timestamp'], data, info['source_timestamp'], seq)
             except Exception as exc:  # disk full, ...: keep running, say it
                 self._write_errors += 1
                 if self._write_errors == 1 or self._write_errors % 1000 == 0:
@@ -517,12 +484,6 @@ class Recorder(Node):
         self._progress_sent = data
         self._progress_last_pub = now
 
-    @staticmethod
-    def clock_ns(data: bytes) -> int:
-        """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock."""
-        sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
-        return sec * 1_000_000_000 + nsec
-
     # -- services --------------------------------------------------------------------------
     def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success = True
@@ -571,16 +532,29 @@ class Recorder(Node):
                     self._writer.flush()
             except Exception as exc:
                 self.get_logger().error(f'flush failed: {exc}')
+            self._warn_losses()
+
+    def _warn_losses(self) -> None:
+        lost, at = self._lost, time.monotonic()
+        warned, last = self._lost_warned
+        if lost > warned and at - last >= LOSS_WARNING_PERIOD:
+            self._lost_warned = (lost, at)
+            self.get_logger().warning(
+                f'{lost - warned} messages lost on their way since the last report ({lost} in all, counted '
+                'from gaps in the publishers\' sequence numbers): the publishers outran this recorder '
+                '(the simulator does so only with backpressure:=drop)')
 
     def _custom_data(self) -> dict[str, str]:
         return {'recorder': 'capsule_ros/capsule_recorder',
                 'messages_received': str(self._received),
-                'messages_written': str(self._written)}
+                'messages_written': str(self._written),
+                'messages_lost': str(self._lost)}
 
     @property
     def counts(self) -> dict[str, int]:
         return {'received': self._received, 'written': self._written,
-                'dropped_paused': self._dropped_paused, 'write_errors': self._write_errors}
+                'dropped_paused': self._dropped_paused, 'lost': self._lost,
+                'write_errors': self._write_errors}
 
     def close(self) -> None:
         """Finish the file(s) (last chunk, metadata, summary, footer) and log the counts."""
@@ -603,9 +577,9 @@ class Recorder(Node):
         finally:
             files = ', '.join(str(p) for p in self._writer.paths)
             print(f'[capsule_recorder] received {self._received} messages, wrote '
-                  f'{self._written} (dropped while paused {self._dropped_paused}, write errors '
-                  f'{self._write_errors}) on {len(self._topics)} topics to {files}',
-                  file=sys.stderr, flush=True)
+                  f'{self._written} (dropped while paused {self._dropped_paused}, lost on their way '
+                  f'{self._lost}, write errors {self._write_errors}) on {len(self._topics)} topics '
+                  f'to {files}', file=sys.stderr, flush=True)
 
 
 def _never_called(msg: Any) -> None:  # pragma: no cover - poll mode takes messages itself
