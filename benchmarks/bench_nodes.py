@@ -45,6 +45,8 @@ STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(
                    r'.*handshake waits: (\d+), real-time overruns: (\d+)')
 STARTUP = re.compile(r'start-up \(s after process start\): (.*)')
 DROPS = re.compile(r'lost on their way (\d+)')
+CASE_LABELS = {'alone': 'simulator alone', 'client-only': '+ client', 'recorder': '+ recorder',
+               'client': '+ recorder + client'}
 NODE_NAMES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
 
 
@@ -255,7 +257,8 @@ def main() -> int:
     ap.add_argument('--only', choices=('fast', 'rt'), help='only as fast as possible / only real time')
     ap.add_argument('--no-load', action='store_true', help='quiet runs only')
     ap.add_argument('--load-only', action='store_true', help='loaded runs only')
-    ap.add_argument('--cases', default='alone,recorder,client', help='comma list of alone, recorder, client')
+    ap.add_argument('--cases', default='alone,client-only,recorder,client',
+                    help='comma list of alone, client-only, recorder, client (= recorder + client)')
     ap.add_argument('--no-startup', action='store_true')
     ap.add_argument('--keep', metavar='DIR', help='keep the logs and recordings in DIR (default: a temporary directory)')
     ap.add_argument('-p', '--sim-param', action='append', default=[], metavar='NAME=VALUE',
@@ -270,7 +273,7 @@ def main() -> int:
     modes = {'fast': 0.0, 'rt': 1.0}
     if opts.only:
         modes = {opts.only: modes[opts.only]}
-    cases = {'alone': (False, False), 'recorder': (True, False), 'client': (True, True)}
+    cases = {'alone': (False, False), 'recorder': (True, False), 'client': (True, True), 'client-only': (False, True)}
     wanted = [c for c in opts.cases.split(',') if c]
     with tempfile.TemporaryDirectory(prefix='bench_nodes_') as td:
         tmp = Path(opts.keep or td)
@@ -285,7 +288,7 @@ def main() -> int:
                 for loaded in loads:
                     tag = f'{mode}-{case}-{"busy" if loaded else "quiet"}'
                     label = (f'[{"as fast as possible" if rtf == 0 else "real_time_factor 1"}, '
-                             f'{"simulator alone" if case == "alone" else "+ recorder" if case == "recorder" else "+ recorder + client"}, '
+                             f'{CASE_LABELS[case]}, '
                              f'{"2 busy processes" if loaded else "quiet"}]')
                     try:
                         if loaded:

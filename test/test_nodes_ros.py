@@ -179,6 +179,12 @@ def test_pause_step_reset(launch, probe):
     clk.wait_for(lambda c: c and max(c) >= 200_000_000, 90, 'sim time 0.2 s')
     res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
     assert res.success
+    # the reply names the last tick published, and nothing is published after it
+    paused_at = round(float(re.search(r'paused at t = ([\d.]+) s', res.message).group(1)) * NS)
+    st.wait_for(lambda s: any(it[0] == paused_at for it in s), 10, 'the state of the paused tick')
+    time.sleep(0.3)   # observe that nothing more comes while paused
+    assert max(clk.snapshot()) == paused_at, 'no /clock after the time the pause reply names'
+    assert max(it[0] for it in st.snapshot()) == paused_at
     stepped = []
     for _ in range(4):
         r = probe.call(Trigger, '/capsule_simulator/step')
@@ -388,6 +394,7 @@ def test_plain_force_input_without_handshake(launch, probe):
     probe.backpressure([st, clk])
     sim, _ = start_sim(launch, probe, {'real_time_factor': 1.0, 'coil_sync': False, 'wait_for_recorder': True},
                        driver=False)
+    from std_srvs.srv import SetBool
     clk.wait_for(lambda c: c and max(c) >= 100_000_000, 90, 'sim time 0.1 s')
     pub = probe.publisher('coil/force', WrenchStamped)
     wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/force matched')
@@ -397,11 +404,18 @@ def test_plain_force_input_without_handshake(launch, probe):
     st.wait_for(lambda s: any(it[2][I['late_forces']] >= 1 for it in s), 30, 'late message counted')
     on = next(it for it in sorted(st.snapshot()) if it[2][I['F_e']] == 0.02)
     assert on[2][I['late_forces']] == 1 and on[0] >= 100_000_000
-    off_at = (max(clk.snapshot()) // 1_000_000 + 300) * 1_000_000   # a tick 0.3 s ahead
+    # a future stamp: sent while the simulation is paused, so it is in the simulator's queue
+    # (acknowledged by its reader) before the simulation time can reach it, however slow DDS is
+    res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
+    paused_at = round(float(re.search(r'paused at t = ([\d.]+) s', res.message).group(1)) * NS)
+    off_at = (paused_at // 1_000_000 + 300) * 1_000_000   # a tick 0.3 s of sim time ahead
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(off_at, NS)
     m.wrench.force.x = 0.0
     pub.publish(m)
-    st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 30, 'past the off stamp')
+    from rclpy.duration import Duration
+    assert pub.wait_for_all_acked(Duration(seconds=15)), 'the simulator received the future stamp'
+    probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=False))
+    st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 60, 'past the off stamp')
     rows = {t: row for t, _, row in st.snapshot()}
     assert rows[off_at - 1_000_000][I['F_e']] == 0.02 and rows[off_at][I['F_e']] == 0.0
     assert rows[off_at][I['late_forces']] == 1, 'a future stamp is not late'

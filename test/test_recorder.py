@@ -278,6 +278,15 @@ def test_existing_output_is_refused_and_untouched(tmp_path, start):
     assert out.read_bytes() == b'earlier run'
 
 
+def test_missing_output_directory_is_refused_not_created(tmp_path, start):
+    where = tmp_path / 'no' / 'such'
+    rec = start(where / 'run.mcap')
+    assert rec.proc.wait(timeout=30) == 2
+    log = rec.log()
+    assert f'the directory {where} does not exist' in log and 'Traceback' not in log, log
+    assert not (tmp_path / 'no').exists()
+
+
 def test_late_topics_filters_and_regex(tmp_path, probe, start):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64

@@ -94,6 +94,7 @@ class _Topic:
     subscription: Any = None
     single_writer: bool = True   #: one publisher: gaps in its sequence numbers are losses
     last_seq: int = -1           #: sequence number of the latest message taken
+    lost: int = 0                #: messages missing between those taken (sequence gaps)
 
 
 class Recorder(Node):
@@ -361,8 +362,11 @@ class Recorder(Node):
             seq = info['publication_sequence_number'] or 0
             last = topic.last_seq
             if seq > last + 1 and last >= 0 and topic.single_writer:
+                topic.lost += seq - last - 1
                 self._lost += seq - last - 1
-            topic.last_seq = seq     # backwards: another (or a restarted) publisher
+            elif seq <= last:        # another (or a restarted) publisher: no gaps until rediscovered
+                topic.single_writer = False
+            topic.last_seq = seq
             if is_clock:
                 self._last_clock = data
             if self._paused:
@@ -540,9 +544,12 @@ class Recorder(Node):
         if lost > warned and at - last >= LOSS_WARNING_PERIOD:
             self._lost_warned = (lost, at)
             self.get_logger().warning(
-                f'{lost - warned} messages lost on their way since the last report ({lost} in all, counted '
-                'from gaps in the publishers\' sequence numbers): the publishers outran this recorder '
-                '(the simulator does so only with backpressure:=drop)')
+                f'{lost - warned} messages lost on their way since the last report ({lost} in all: '
+                f'{self._losses()}; counted from gaps in the publishers\' sequence numbers): the '
+                'publishers outran this recorder (the simulator does so only with backpressure:=drop)')
+
+    def _losses(self) -> str:
+        return ', '.join(f'{t.name} {t.lost}' for t in self._topics.values() if t.lost) or 'none'
 
     def _custom_data(self) -> dict[str, str]:
         return {'recorder': 'capsule_ros/capsule_recorder',
@@ -578,7 +585,8 @@ class Recorder(Node):
             files = ', '.join(str(p) for p in self._writer.paths)
             print(f'[capsule_recorder] received {self._received} messages, wrote '
                   f'{self._written} (dropped while paused {self._dropped_paused}, lost on their way '
-                  f'{self._lost}, write errors {self._write_errors}) on {len(self._topics)} topics '
+                  f'{self._lost} [{self._losses()}], write errors {self._write_errors}) on '
+                  f'{len(self._topics)} topics '
                   f'to {files}', file=sys.stderr, flush=True)
 
 

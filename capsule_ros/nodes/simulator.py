@@ -63,8 +63,10 @@ NODE_NAME = contract.SIMULATOR_NODE
 PHYSICAL = tuple(s.name for s in PARAMETER_SPECS) + FOLD_KEYS
 _SPECS = {s.name: s for s in PARAMETER_SPECS}
 MAX_RATE = 100_000.0
-#: a real-time tick later than this re-anchors the schedule instead of catching up in a burst
-MAX_LATENESS = 0.5
+#: a real-time tick later than this [s] re-anchors the schedule instead of catching up: after a
+#: shorter stall (a starved process, a handshake or recorder wait) the loop catches up, so the
+#: real-time factor over a run stays exact; a longer one (a suspended process) is given up
+MAX_LATENESS = 2.0
 #: wall seconds without new capsule_recorder/progress while waiting, after which it is not waited for
 PROGRESS_STALE = 5.0
 #: defaults of the back-pressure window and the publishers' history (ticks); see docs/nodes.md
@@ -117,15 +119,24 @@ class Simulator(Node):
         self.backpressure = BackPressure(self.lead, self.bp_policy, stale=PROGRESS_STALE)
 
         self._init_io()
-        if not self.wait_recorder:   # time zero at once; the dynamics (numba) load below takes a while
+        keeper = None
+        if not self.wait_recorder:
+            # time zero at once, and again every 0.1 s while the map and the dynamics (numba) load,
+            # so that a client sees /clock as soon as discovery has matched it
             self._publish_clock(0)
             self._startup['first /clock'] = process_age()
-        t0 = time.perf_counter()
-        rmap = load_map(params, self.model)
-        self._startup['map'] = process_age()
-        self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
-        self.core = SimCore(params, self.model, rmap, float(self._x0), float(self._rate))
-        self._startup['dynamics'] = process_age()
+            keeper = threading.Event()
+            threading.Thread(target=self._keep_clock_zero, args=(keeper,), daemon=True).start()
+        try:
+            t0 = time.perf_counter()
+            rmap = load_map(params, self.model)
+            self._startup['map'] = process_age()
+            self.get_logger().info(f'resistance map ({self.model}) ready in {time.perf_counter() - t0:.2f} s')
+            self.core = SimCore(params, self.model, rmap, float(self._x0), float(self._rate))
+            self._startup['dynamics'] = process_age()
+        finally:
+            if keeper is not None:
+                keeper.set()
         self.schedule = ForceSchedule()
         self.schedule.reset(0 if self.sync else None)
         self.add_post_set_parameters_callback(self._applied)
@@ -268,6 +279,10 @@ class Simulator(Node):
                 self._physics_ready = (gen, params, model, rmap)
                 self._cv.notify_all()
 
+    def _keep_clock_zero(self, done: threading.Event) -> None:
+        while not done.wait(0.1):
+            self._publish_clock(0)
+
     # ------------------------------------------------------------------ ROS I/O
     def _init_io(self) -> None:
         subs = MutuallyExclusiveCallbackGroup()
@@ -279,7 +294,8 @@ class Simulator(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, contract.RESISTING_FORCE, q)
         self.pub_state = self.create_publisher(JointState, contract.STATE, q)
         self.pub_events = self.create_publisher(DiagnosticArray, contract.IMPACTS, q)
-        self.create_subscription(WrenchStamped, contract.COIL_FORCE, self._on_force, 10, callback_group=subs)
+        # deeper than the driver's edges ahead (max_ahead), so none is lost while the executor is busy
+        self.create_subscription(WrenchStamped, contract.COIL_FORCE, self._on_force, 100, callback_group=subs)
         # progress: only the latest report matters (depth 1); the loop thread takes it itself
         self._progress_node = side_node(self, 'progress')
         self._progress_sub = self._progress_node.create_subscription(

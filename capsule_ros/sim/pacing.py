@@ -185,6 +185,8 @@ class BackPressure:
         self._win = (now, t_ns, waited)
         rtf = (t_ns - sim0) * 1e-9 / span
         share = (waited - waited0) / span
-        if rtf < target_rtf * (1.0 - self.tolerance) and share > self.tolerance:
+        shortfall = 1.0 - rtf / target_rtf
+        # the recorder is to blame when the time spent waiting for it explains most of the shortfall
+        if shortfall > self.tolerance and share > 0.5 * shortfall:
             return KeepUpReport(rtf, target_rtf, share, span)
         return None

@@ -1,0 +1,126 @@
+"""The nodes under load: recorder + an outside controller-like client + two busy-loop processes.
+
+Recorder, simulator, coil driver and ``test/controller_client.py`` (default-QoS subscriptions with
+a Python callback per message, ``coil/amplitude`` at 20 Hz) run as separate processes while two
+``python -c 'while True: pass'`` processes compete for the 2 CPUs.  The recording is read back with
+rosbags (independent of capsule_ros.bag): it must hold every tick the simulator published, on every
+per-tick topic, without a gap in the publishers' sequence numbers.
+
+What is asserted about time is what cannot depend on the machine's speed: in real-time mode no
+overrun (no stall the loop gave up catching up on, which would be a burst or a lost second) and a
+mean real-time factor within 2 % of 1 -- the loop catches up after any stall shorter than 2 s, so
+the factor over a run is set by the deadlines, not by the load.  The 1.00 +- 0.01 figure with
+the recorder and the client is measured by benchmarks/bench_nodes.py.
+"""
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, ros_env, start_node
+
+from capsule_ros.sim import contract
+from capsule_ros.testing import NodeProcess
+
+NS = 1_000_000_000
+CLIENT = Path(__file__).resolve().parent / 'controller_client.py'
+STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(mean real-time factor ([\d.]+)\)'
+                   r'.*real-time overruns: (\d+)')
+TICK_TOPICS = ['/' + t.lstrip('/') for t in contract.TICK_TOPICS]
+
+
+@pytest.fixture
+def busy():
+    """Two CPU-bound processes for the length of the test."""
+    procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(2)]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def _bag_by_topic(path: Path) -> dict[str, list[tuple[int, int]]]:
+    """topic -> [(stamp ns or -1, sequence)] read with rosbags."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    out: dict[str, list[tuple[int, int]]] = {}
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in TICK_TOPICS]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            st = msg.clock if conn.topic == contract.CLOCK else getattr(msg, 'header', None)
+            st = getattr(st, 'stamp', st)
+            ns = st.sec * NS + st.nanosec if st is not None else -1
+            out.setdefault(conn.topic, []).append(ns)
+    return out
+
+
+def _run(tmp_path: Path, rtf: float, sim_seconds: float) -> tuple[dict, dict, str, str]:
+    logs = tmp_path / 'logs'
+    bag = tmp_path / 'run.mcap'
+    env = ros_env()
+    procs: list = []
+    try:
+        rec = start_node('recorder', log_dir=logs, params_file=None, params={'output': str(bag)})
+        procs.append(rec)
+        sim = start_node('simulator', log_dir=logs, params={'real_time_factor': rtf, 'end_time': sim_seconds,
+                                                            'wait_for_recorder': True})
+        procs.append(sim)
+        procs.append(start_node('coil_driver', log_dir=logs, params={'amplitude': 0.025}))
+        client = NodeProcess('client', [sys.executable, str(CLIENT)], logs, env, cwd=REPO)
+        procs.append(client)
+        code = sim.wait(timeout=120 + 20 * sim_seconds)
+        sim_out = sim.output()
+        assert code == 0, sim_out
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    m = STATS.search(sim_out)
+    assert m, sim_out
+    stats = {'ticks': int(m.group(1)), 't': float(m.group(2)), 'rtf': float(m.group(4)),
+             'overruns': int(m.group(5))}
+    got = json.loads(client.output().strip().splitlines()[-1])
+    return stats, got, rec.output(), str(bag)
+
+
+def _check_lossless(stats: dict, recorder_log: str, bag: str) -> dict[str, list[int]]:
+    n = stats['ticks']
+    assert n == round(stats['t'] * 1000) + 1
+    msgs = _bag_by_topic(Path(bag))
+    ticks = list(np.arange(n, dtype=np.int64) * 1_000_000)
+    for topic in ('/capsule/state', '/capsule/pose', '/capsule/resisting_force'):
+        assert msgs.get(topic) == ticks, f'{topic}: every tick, in order'
+    assert len(msgs['/capsule/pitch']) == n
+    assert set(msgs['/clock']) == set(ticks)
+    # no gap in the simulator's sequence numbers either (the recorder counts them per topic)
+    m = re.search(r'lost on their way (\d+) \[(.*?)\]', recorder_log)
+    assert m, recorder_log[-2000:]
+    print('recorder losses:', m.group(0))
+    assert not any(f'{topic} ' in m.group(2) for topic in TICK_TOPICS), m.group(0)
+    return msgs
+
+
+def test_real_time_with_recorder_and_client_under_load(tmp_path, busy):
+    stats, client, rec_log, bag = _run(tmp_path, 1.0, 6.0)
+    print(stats, client)
+    _check_lossless(stats, rec_log, bag)
+    assert stats['overruns'] == 0, stats
+    assert 0.98 <= stats['rtf'] <= 1.02, stats
+    # the client is served (its own keep-last 10 may lose old messages: that is its business)
+    assert client['received']['/clock'] > 0 and client['last_clock_ns'] == 6 * NS
+
+
+def test_as_fast_as_possible_with_recorder_and_client_under_load(tmp_path, busy):
+    stats, client, rec_log, bag = _run(tmp_path, 0.0, 4.0)
+    print(stats, client)
+    _check_lossless(stats, rec_log, bag)
+    assert client['received']['/clock'] > 0 and client['commands'] > 0
