@@ -12,7 +12,7 @@ the messages written are compared with the messages published.
 
 Back-pressure mode: the publisher runs as fast as possible but never more
 than ``--lead`` steps ahead of the recorder's ``capsule_recorder/progress``.
-Runs in ROS_DOMAIN_ID 40-69 (pid based), loopback discovery only.
+Runs in ROS_DOMAIN_ID 40-69 (pid based; CAPSULE_BENCH_DOMAIN_ID to choose), loopback discovery only.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 TOPICS = ('/clock', '/capsule/pose', '/capsule/pitch', '/capsule/resisting_force', '/coil/force')
 PROGRESS = '/capsule_recorder/progress'
-DOMAIN = 40 + os.getpid() % 30
+DOMAIN = int(os.environ.get('CAPSULE_BENCH_DOMAIN_ID', 40 + os.getpid() % 30))
 
 
 def ros_env() -> dict[str, str]:
@@ -142,10 +142,12 @@ def recorder_cmd() -> list[str]:
 
 
 def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
-             workdir: Path, poll: float = 0.0005, depth: int = 10,
-             progress_period: float = 0.002, extra: tuple[str, ...] = ()) -> dict:
+             workdir: Path, poll: float = 0.002, depth: int = 10,
+             progress_period: float = 0.005, extra: tuple[str, ...] = (),
+             heartbeat: str = 'fast') -> dict:
     sys.path.insert(0, str(REPO))
     from capsule_ros.bag import summary
+    from capsule_ros.nodes._common import FASTDDS_PROFILE
 
     out = workdir / f'bench_{executor}_{drain}_{poll}_{int(rate)}_{time.monotonic_ns()}.mcap'
     env = ros_env()
@@ -160,11 +162,16 @@ def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
                            + [a for e in extra for a in ('-p', e)],
                            env=env, stdout=log, stderr=subprocess.STDOUT,
                            stdin=subprocess.DEVNULL)
+    pub_env = dict(env)
+    if heartbeat == 'fast':   # the publisher's writers as every capsule_ros node has them
+        profile = workdir / 'fastdds_profile.xml'
+        profile.write_text(FASTDDS_PROFILE)
+        pub_env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     try:
         pub = subprocess.run([sys.executable, __file__, 'publish', '--rate', str(rate),
                               '--duration', str(duration), '--lead', str(lead),
                               '--depth', str(depth)],
-                             env=env, capture_output=True, text=True, timeout=duration + 120)
+                             env=pub_env, capture_output=True, text=True, timeout=duration + 120)
         if pub.returncode != 0:
             log.seek(0)
             raise RuntimeError(f'publisher failed: {pub.stderr[-2000:]}\nrecorder log:\n'
@@ -225,13 +232,15 @@ def main() -> None:
     ap.add_argument('--duration', type=float, default=5.0)
     ap.add_argument('--executors', nargs='*', default=['single'])
     ap.add_argument('--drain', type=int, nargs='*', default=[1000])
-    ap.add_argument('--poll', type=float, nargs='*', default=[0.0005],
+    ap.add_argument('--poll', type=float, nargs='*', default=[0.002],
                     help='recorder poll_period values (0 = a callback per message)')
     ap.add_argument('--lead', type=int, default=5)
     ap.add_argument('--no-backpressure', action='store_true')
     ap.add_argument('--pub-depth', type=int, nargs='*', default=[10],
                     help='publisher history depth (10 = the contract default QoS)')
-    ap.add_argument('--progress-period', type=float, default=0.002)
+    ap.add_argument('--progress-period', type=float, default=0.005)
+    ap.add_argument('--heartbeat', choices=('fast', 'default'), default='fast',
+                    help="publisher's writer heartbeat: 50 ms (capsule_ros's Fast DDS profile) or Fast DDS's 3 s")
     ap.add_argument('--repeat', type=int, default=1, help='runs per rate')
     ap.add_argument('--param', action='append', default=[],
                     help='extra recorder parameter, e.g. --param chunk_size:=4194304')
@@ -241,7 +250,9 @@ def main() -> None:
                                  args.timeout, args.depth)))
         return
     print(f'# machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, '
-          f'python {platform.python_version()}, ROS_DOMAIN_ID {DOMAIN}')
+          f'python {platform.python_version()}, ROS_DOMAIN_ID {DOMAIN}, load average '
+          f'{os.getloadavg()[0]:.2f}, publisher heartbeat {args.heartbeat}, '
+          f'{time.strftime("%Y-%m-%d %H:%M %Z")}')
     print('executor drain poll  depth offered_msg/s  published  written  lost  recorder_received')
     best: dict[tuple, float] = {}
     with tempfile.TemporaryDirectory(prefix='bench_recorder_') as tmp:
@@ -252,7 +263,8 @@ def main() -> None:
                     tag = f'{executor:8s} {drain:5d} {poll:6.4f} {depth:5d}'
                     for rate in [r for r in args.rates for _ in range(args.repeat)]:
                         r = run_once(rate, args.duration, executor, drain, args.lead, Path(tmp),
-                                     poll, depth, args.progress_period, tuple(args.param))
+                                     poll, depth, args.progress_period, tuple(args.param),
+                                     args.heartbeat)
                         lost = {t.split('/')[-1]: r['published_per_topic'] - n
                                 for t, n in r['written_per_topic'].items()
                                 if n != r['published_per_topic']}
@@ -265,7 +277,8 @@ def main() -> None:
                             best[key] = max(best.get(key, 0.0), r['offered_msgs_per_s'])
                     if not args.no_backpressure:
                         r = run_once(0, args.duration, executor, drain, args.lead, Path(tmp),
-                                     poll, depth, args.progress_period, tuple(args.param))
+                                     poll, depth, args.progress_period, tuple(args.param),
+                                     args.heartbeat)
                         print(f'{tag} back-pressure (lead {args.lead} steps): '
                               f'{r["offered_msgs_per_s"]:.0f} msg/s = '
                               f'{r["steps"] / r["elapsed"]:.0f} steps/s, published '

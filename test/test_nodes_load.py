@@ -124,3 +124,53 @@ def test_as_fast_as_possible_with_recorder_and_client_under_load(tmp_path, busy)
     print(stats, client)
     _check_lossless(stats, rec_log, bag)
     assert client['received']['/clock'] > 0 and client['commands'] > 0
+
+
+@pytest.mark.parametrize('policy', ['wait', 'drop'])
+def test_a_recorder_that_cannot_keep_up(tmp_path, probe, policy):
+    """The recorder stopped (SIGSTOP) for 2 s of a real-time run: with ``backpressure:=wait`` the
+    simulator waits, says so naming the recorder, and the recording is complete; with ``drop`` it
+    keeps real time and the recorder counts the messages it missed."""
+    import signal
+    import time
+
+    from rosgraph_msgs.msg import Clock
+    logs = tmp_path / 'logs'
+    bag = tmp_path / 'run.mcap'
+    clock = probe.collect('/clock', Clock, keep=lambda m: m.clock.sec * NS + m.clock.nanosec)
+    procs: list = []
+    try:
+        rec = start_node('recorder', log_dir=logs, params_file=None, params={'output': str(bag)})
+        procs.append(rec)
+        sim = start_node('simulator', log_dir=logs, params={'real_time_factor': 1.0, 'end_time': 8.0,
+                                                            'wait_for_recorder': True, 'backpressure': policy})
+        procs.append(sim)
+        procs.append(start_node('coil_driver', log_dir=logs, params={'amplitude': 0.025}))
+        clock.wait_for(lambda c: c and max(c) >= NS, 90, 'sim time 1 s')
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(2.0)          # the stimulus: a recorder without CPU for 2 s
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        assert sim.wait(timeout=120) == 0, sim.output()
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    m = STATS.search(sim.output())
+    stats = {'ticks': int(m.group(1)), 't': float(m.group(2)), 'rtf': float(m.group(4)),
+             'overruns': int(m.group(5))}
+    print(stats)
+    losses = re.search(r'lost on their way (\d+) \[(.*?)\]', rec.output())
+    print(losses.group(0))
+    if policy == 'wait':
+        _check_lossless(stats, rec.output(), str(bag))
+        assert 'capsule_recorder cannot keep up' in sim.output(), sim.output()
+        waited = float(re.search(r'waited for the recorder ([\d.]+) s', sim.output()).group(1))
+        assert waited > 1.0, sim.output()   # (then it catches up: absolute deadlines)
+    else:
+        assert stats['overruns'] == 0 and 0.98 <= stats['rtf'] <= 1.02, stats
+        assert 'waited for the recorder 0.0' in sim.output()
+        assert '/capsule/state ' in losses.group(2), losses.group(0)
+        state = _bag_by_topic(bag)['/capsule/state']
+        assert len(state) + int(re.search(r'/capsule/state (\d+)', losses.group(2)).group(1)) >= stats['ticks'] - 1
+        assert 'messages lost on their way' in rec.output()

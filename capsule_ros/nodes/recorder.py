@@ -8,7 +8,9 @@ found by polling the graph every ``discovery_period`` s; a topic is subscribed
 once it has a publisher, with QoS adapted to the offers (reliable unless a
 publisher is best effort, transient local when every publisher is), keep last
 ``queue_depth``.  Hidden topics (a name part starting with ``_``) and the
-recorder's own topics are left out unless listed.
+recorder's own topics are left out unless listed.  Gaps in a publisher's sequence
+numbers are messages lost on the way: counted per topic, warned about, in the
+exit line and in the file's metadata.
 
 Taking messages: by default the subscriptions belong to a helper node
 ``<name>_subscriptions`` that no executor spins, and a plain thread takes
@@ -20,16 +22,16 @@ summary, footer).  Chunks are flushed at ``chunk_size`` or every ``flush_period`
 so a SIGKILL loses at most that much (``capsule_ros.bag.recover`` completes such
 a file).
 
-Back-pressure for a simulator running as fast as possible: ``~/progress``
-(rosgraph_msgs/Clock) carries the latest ``/clock`` value received and handed
-to the writer; it is republished as the very bytes received, at most every
-``progress_period`` s of wall time (0 = after every poll that took a ``/clock``).
-While paused it still follows ``/clock`` (received, not written) so a waiting
-simulator never stalls.
+Back-pressure: ``~/progress`` (rosgraph_msgs/Clock) carries the latest ``/clock``
+value received and handed to the writer; it is republished as the very bytes
+received, at most every ``progress_period`` s of wall time (0 = after every poll
+that took a ``/clock``).  The simulator runs at most ``recorder_lead`` ticks ahead
+of it.  While paused it still follows ``/clock`` (received, not written) so a
+waiting simulator never stalls.
 
 Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split`` (only when
-splitting).  Output: ``output`` (never overwritten: the recorder refuses to start,
-exit code 2); empty = ``capsule_<YYYYmmdd-HHMMSS>.mcap`` in the cwd (``-1``, ``-2``
+splitting).  Output: ``output`` (never overwritten, and its directory must exist:
+else the recorder refuses to start, exit code 2); empty = ``capsule_<YYYYmmdd-HHMMSS>.mcap`` in the cwd (``-1``, ``-2``
 ... appended if taken).  With ``max_bag_size`` or ``max_bag_duration`` > 0 the files
 are ``<stem>_0.mcap``, ``<stem>_1.mcap`` ...  Refused parameter values (range, type,
 bad regex or topic name) are warned about and the previous value (at start-up: the

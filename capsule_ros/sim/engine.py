@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from ..model.params import CapsuleParams
 from ..model.resistance import ResistanceMap
 from .contract import DERIV_INDEX, DERIVATIVES, EVENT_NAMES, STATE_NAMES
 from .force_schedule import ForceSchedule
+
+if TYPE_CHECKING:   # imported late at run time (numba start-up cost)
+    from ..model.dynamics import Dynamics, State
 
 __all__ = ['SimCore', 'Chunk', 'TickGrid', 'CHUNK_TICKS', 'NS', 'load_map', 'event_name']
 
@@ -101,8 +104,8 @@ class SimCore:
     rmap: ResistanceMap
     initial_position: float
     rate: float
-    dyn: 'Dynamics' = field(init=False)   # noqa: F821 - imported late (numba start-up cost)
-    state: 'State' = field(init=False)   # noqa: F821
+    dyn: 'Dynamics' = field(init=False)
+    state: 'State' = field(init=False)
     grid: TickGrid = field(init=False)
     t_ns: int = field(init=False)        #: integration time of ``state``
     next_k: int = field(init=False)      #: next tick to compute
