@@ -42,9 +42,9 @@ ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED='1')
 ENV.pop('ROS_LOCALHOST_ONLY', None)
 LATENESS = re.compile(r'lateness .*? over (\d+) ticks: p50 ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms')
 STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(mean real-time factor ([\d.]+)\)'
-                   r'.*handshake waits: (\d+), real-time overruns: (\d+)')
+                   r'.*handshake waits: (\d+), real-time overruns: (\d+), waited for the recorder ([\d.]+) s')
 STARTUP = re.compile(r'start-up \(s after process start\): (.*)')
-DROPS = re.compile(r'lost on their way (\d+)')
+DROPS = re.compile(r'lost on their way (\d+) \[(.*?)\]')
 CASE_LABELS = {'alone': 'simulator alone', 'client-only': '+ client', 'recorder': '+ recorder',
                'client': '+ recorder + client'}
 NODE_NAMES = {'simulator': 'capsule_simulator', 'coil_driver': 'coil_driver', 'recorder': 'capsule_recorder'}
@@ -106,9 +106,9 @@ def sim_stats(log: Path) -> dict[str, object]:
     m = STATS.search(text)
     if not m:
         raise RuntimeError(f'no statistics line in {log}:\n{text[-3000:]}')
-    n, t, wall, rtf, waits, over = m.groups()
+    n, t, wall, rtf, waits, over, waited = m.groups()
     out: dict[str, object] = {'ticks': int(n), 'sim_time': float(t), 'wall': float(wall), 'rtf': float(rtf),
-                              'handshake_waits': int(waits), 'overruns': int(over)}
+                              'handshake_waits': int(waits), 'overruns': int(over), 'waited': float(waited)}
     lm = LATENESS.search(text)
     if lm:
         out['late_p50'], out['late_p99'], out['late_max'] = (float(lm.group(k)) for k in (2, 3, 4))
@@ -158,7 +158,7 @@ def run_case(tmp: Path, tag: str, rtf: float, recorder: bool, client: bool, sim_
         out['recorded'] = counts.get('/capsule/state', 0)
         out['recorded_all'] = counts
         m = DROPS.search((d / 'recorder.log').read_text())
-        out['rec_dropped'] = int(m.group(1)) if m else None
+        out['rec_dropped'] = m.group(2) if m else None
     if client:
         text = (d / 'client.log').read_text().strip().splitlines()
         try:
@@ -171,9 +171,10 @@ def run_case(tmp: Path, tag: str, rtf: float, recorder: bool, client: bool, sim_
 
 def fmt_case(label: str, r: dict[str, object]) -> str:
     rec = r.get('recorded')
-    lost = '' if rec is None else f', recorded {rec}, lost {int(r["ticks"]) - int(rec)}'
+    lost = '' if rec is None else (f', recorded {rec}, lost {int(r["ticks"]) - int(rec)}, waited for the recorder '
+                                   f'{100 * float(r["waited"]) / float(r["wall"]):.0f} %')
     if r.get('rec_dropped') is not None:
-        lost += f', recorder drops {r["rec_dropped"]}'
+        lost += f', sequence gaps at the recorder: {r["rec_dropped"]}'
     late = (f', lateness p50 {r["late_p50"]:.2f} ms p99 {r["late_p99"]:.2f} ms max {r["late_max"]:.1f} ms'
             if 'late_p50' in r else '')
     cl = f', client got {r["client_clock"]}/{r["ticks"]} /clock' if r.get('client_clock') is not None else ''
