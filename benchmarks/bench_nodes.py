@@ -305,8 +305,13 @@ def main() -> int:
             for k, parts in enumerate(st):
                 print(f'[start-up {k}] ' + ', '.join(f'{key} {v:.2f} s' for key, v in parts.items()), flush=True)
             firsts = [p['first /clock at the client'] for p in st]
+            discovery = [p['first /clock at the client'] - p['first /clock'] for p in st if 'first /clock' in p]
+            imports = [p['imports'] for p in st if 'imports' in p]
             print(f'[start-up] process start to first /clock at a running client (cached map): median '
-                  f'{np.median(firsts):.2f} s (goal <= 2 s)', flush=True)
+                  f'{np.median(firsts):.2f} s (goal <= 2 s); of it imports (interpreter + rclpy + messages + '
+                  f'numpy) median {np.median(imports):.2f} s, then /clock 0 is published (and repeated every '
+                  f'0.1 s while the map and the numba dynamics load), DDS discovery until the client has it '
+                  f'median {np.median(discovery):.2f} s', flush=True)
         print(f'load average at the end: {os.getloadavg()[0]:.2f}')
     return 0
 

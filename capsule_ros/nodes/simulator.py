@@ -69,6 +69,9 @@ MAX_RATE = 100_000.0
 MAX_LATENESS = 2.0
 #: wall seconds without new capsule_recorder/progress while waiting, after which it is not waited for
 PROGRESS_STALE = 5.0
+#: wait_for_recorder: wall seconds after a recorder appeared after which it is taken as ready even if it
+#: does not subscribe to every tick topic (e.g. it records a selection)
+RECORDER_GRACE = 5.0
 #: defaults of the back-pressure window and the publishers' history (ticks); see docs/nodes.md
 DEFAULT_LEAD = 250
 DEFAULT_DEPTH = 1000
@@ -354,16 +357,24 @@ class Simulator(Node):
             self.backpressure.report(clock_ns(latest), now, self._clock_max_ns)
 
     def _recorder_ready(self) -> bool:
-        if self._progress_sub.get_publisher_count() == 0:
+        """A recorder publishes progress, and it (or its helper node) subscribes to every tick topic."""
+        recorders = {(i.node_namespace, i.node_name)
+                     for i in self.get_publishers_info_by_topic(contract.RECORDER_PROGRESS)}
+        if not recorders:
             return False
-        pubs = (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state)
-        if all(p.get_subscription_count() > 0 for p in pubs):
+
+        def by_recorder(topic: str) -> bool:
+            return any(ns == i.node_namespace and i.node_name.startswith(name)
+                       for i in self.get_subscriptions_info_by_topic(topic) for ns, name in recorders)
+
+        if all(by_recorder(p.topic_name) for p in
+               (self.pub_clock, self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state)):
             return True
         first = getattr(self, '_recorder_first_seen', None)
         if first is None:
             self._recorder_first_seen = time.monotonic()
             return False
-        return time.monotonic() - first > 2.0
+        return time.monotonic() - first > RECORDER_GRACE
 
     # ------------------------------------------------------------------ services
     def _srv_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
@@ -599,7 +610,8 @@ class Simulator(Node):
         return since, last_repeat
 
     def _finish(self, end_ns: int) -> None:
-        """end_time reached: wait (<= 10 s) until the recorder has taken the last tick, then exit 0."""
+        """end_time reached: wait (<= 10 s) until the recorder has taken the last tick and every
+        subscriber has every message (DDS may still be re-sending some), then exit 0."""
         self.get_logger().info(f'end_time {end_ns * 1e-9:g} s reached')
         deadline = time.monotonic() + 10.0
         while not self._stop and time.monotonic() < deadline:
@@ -607,8 +619,25 @@ class Simulator(Node):
             if self.backpressure.caught_up(self._published_ns):
                 break
             self._wait(0.01)
+        self._flush_publishers(max(1.0, deadline - time.monotonic()))
         self.exit_code = 0
         self.context.try_shutdown()
+
+    def _flush_publishers(self, timeout: float) -> bool:
+        """Wait (<= ``timeout`` s) until every reliable subscriber acknowledged every tick published.
+
+        The recorder's progress follows ``/clock``; a message of another topic that the transport
+        dropped is re-sent only while this process lives, so exiting must wait for it."""
+        from rclpy.duration import Duration
+        end = time.monotonic() + timeout
+        ok = True
+        for pub in (self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state, self.pub_events, self.pub_clock):
+            rest = end - time.monotonic()
+            try:
+                ok = pub.wait_for_all_acked(Duration(seconds=max(rest, 0.0))) and ok
+            except Exception:  # noqa: BLE001 - shutting down
+                return False
+        return ok
 
     def _report_startup(self) -> None:
         self._startup['loop'] = process_age()
@@ -663,6 +692,8 @@ class Simulator(Node):
             self._cv.notify_all()
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
+        if self.context.ok():   # Ctrl-C: what is still being re-sent reaches the recorder
+            self._flush_publishers(2.0)
         try:
             self._progress_node.destroy_node()
         except Exception:  # noqa: BLE001 - shutting down
