@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from typing import Any, Callable
 
-__all__ = ['declare', 'as_number']
+__all__ = ['declare']
 
 _NUMERIC = '_capsule_float_parameters'
 
@@ -29,16 +29,6 @@ _NUMERIC = '_capsule_float_parameters'
 def _types():
     from rclpy.parameter import Parameter
     return Parameter
-
-
-def as_number(value: Any) -> Any:
-    """An int (not a bool) as float, a list of ints as a list of floats; anything else unchanged."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(value, (list, tuple)) and value and all(isinstance(v, int) and not isinstance(v, bool)
-                                                          for v in value):
-        return [float(v) for v in value]
-    return value
 
 
 def _float_kind(default: Any) -> Any:

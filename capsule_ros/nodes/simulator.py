@@ -618,6 +618,9 @@ class Simulator(Node):
             self._take_progress(time.perf_counter())
             if self.backpressure.caught_up(self._published_ns):
                 break
+            with self._cv:
+                self._pause_seen = self._pause_req   # nothing is published any more
+                self._cv.notify_all()
             self._wait(0.01)
         self._flush_publishers(max(1.0, deadline - time.monotonic()))
         self.exit_code = 0
