@@ -293,9 +293,13 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     (res,) = probe.set_parameters('capsule_simulator', {'publish_rate': 250.0})
     assert res.successful
     n1 = len(clk)
-    clk.wait_for(lambda c: len(c) > n1 + 30, 30, 'clock at the new rate')
-    d = np.diff(sorted(clk.snapshot()[n1 + 10:]))
-    assert np.all(d == 4_000_000)
+    # wait on the state, not on a count: the new rate starts at the next chunk, after whatever
+    # of the old rate was still computed or on its way
+    new_steps = lambda c: int(np.sum(np.diff(sorted(c[n1:])) == 4_000_000))  # noqa: E731
+    clk.wait_for(lambda c: new_steps(c) >= 30, 30, 'clock at the new rate')
+    d = np.diff(sorted(clk.snapshot()[n1:]))
+    first = int(np.flatnonzero(d == 4_000_000)[0])
+    assert np.all(d[first:] == 4_000_000) and np.all(d[:first] == 1_000_000), 'old rate, then only the new'
     assert sim.alive() and drv.alive()
 
 
