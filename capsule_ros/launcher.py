@@ -31,7 +31,8 @@ __all__ = ['add_arguments', 'run', 'main', 'summarize']
 
 #: simulator parameters besides the physical ones (``--set`` accepts these too)
 SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
-                      'recorder_lead', 'wait_for_recorder', 'end_time', 'realtime_priority'}
+                      'recorder_lead', 'backpressure', 'history_depth', 'wait_for_recorder', 'end_time',
+                      'realtime_priority', 'marker_rate', 'marker_force_scale'}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

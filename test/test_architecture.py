@@ -15,7 +15,7 @@ SHARED = {'validation', 'paths', 'config', 'mapcache', 'processes', 'launch_args
 #: package (first component under capsule_ros) -> what it may import of capsule_ros
 ALLOWED = {
     'model': {'model'},
-    'sim': {'model', 'sim', 'validation'},
+    'sim': {'model', 'sim', 'validation', 'mapcache', 'paths'},
     'validation': set(),
     'paths': set(),
     'config': {'model', 'paths', 'sim'},

@@ -18,7 +18,8 @@ import pytest
 from conftest import stamp_ns, wait_until
 
 from capsule_ros.model.params import CapsuleParams
-from capsule_ros.nodes._simcore import STATE_NAMES
+from capsule_ros.nodes.simulator import DEFAULT_DEPTH
+from capsule_ros.sim.contract import STATE_NAMES
 
 NS = 1_000_000_000
 P = CapsuleParams()
@@ -26,6 +27,8 @@ FOLD = P.folds[0]
 CLEAR = FOLD.x_b + FOLD.w + P.L + P.R     # tail sphere beyond the fold
 MUG = P.mu * P.G
 I = {n: k for k, n in enumerate(STATE_NAMES)}
+#: a collector that plays the recorder (probe.backpressure) keeps what the simulator's window holds
+DEEP = DEFAULT_DEPTH
 
 
 def _msgs():
@@ -39,13 +42,14 @@ def _msgs():
 
 def state_collector(probe):
     JointState = _msgs()[3]
-    return probe.collect('capsule/state', JointState, keep=lambda m: (stamp_ns(m), list(m.name), list(m.position)),
+    return probe.collect('capsule/state', JointState, DEEP,
+                         keep=lambda m: (stamp_ns(m), list(m.name), list(m.position)),
                          stamp=stamp_ns)
 
 
 def clock_collector(probe):
     Clock = _msgs()[0]
-    return probe.collect('/clock', Clock, keep=stamp_ns, stamp=stamp_ns)
+    return probe.collect('/clock', Clock, DEEP, keep=stamp_ns, stamp=stamp_ns)
 
 
 def start_sim(launch, probe, sim_params=None, drv_params=None, driver=True):
@@ -71,17 +75,17 @@ def test_forward_motion_crosses_fold_with_contract_signs_and_units(launch, probe
     end = 0.4
     st = state_collector(probe)
     clk = clock_collector(probe)
-    pose = probe.collect('capsule/pose', PoseStamped, stamp=stamp_ns,
+    pose = probe.collect('capsule/pose', PoseStamped, DEEP, stamp=stamp_ns,
                          keep=lambda m: (stamp_ns(m), m.header.frame_id, m.pose.position.x, m.pose.position.y,
                                          m.pose.position.z, m.pose.orientation.x, m.pose.orientation.y,
                                          m.pose.orientation.z, m.pose.orientation.w))
-    wr = probe.collect('capsule/resisting_force', WrenchStamped, stamp=stamp_ns,
+    wr = probe.collect('capsule/resisting_force', WrenchStamped, DEEP, stamp=stamp_ns,
                        keep=lambda m: (stamp_ns(m), m.header.frame_id, m.wrench.force.x, m.wrench.force.y,
                                        m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z))
     # Float64 has no stamp: the k-th pitch is tick k (1 kHz from 0), which lets the probe's
-    # back-pressure cover this topic too (else a fast simulator overruns its keep-last-10 queue)
+    # back-pressure cover this topic too (else a fast simulator could overrun its queue)
     ticks = itertools.count()
-    pitch = probe.collect('capsule/pitch', Float64, keep=lambda m: m.data,
+    pitch = probe.collect('capsule/pitch', Float64, DEEP, keep=lambda m: m.data,
                           stamp=lambda m: next(ticks) * 1_000_000)
     force = probe.collect('coil/force', WrenchStamped, keep=lambda m: (stamp_ns(m), m.wrench.force.x))
     events = probe.collect('capsule/impacts', DiagnosticArray,
@@ -175,6 +179,12 @@ def test_pause_step_reset(launch, probe):
     clk.wait_for(lambda c: c and max(c) >= 200_000_000, 90, 'sim time 0.2 s')
     res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
     assert res.success
+    # the reply names the last tick published, and nothing is published after it
+    paused_at = round(float(re.search(r'paused at t = ([\d.]+) s', res.message).group(1)) * NS)
+    st.wait_for(lambda s: any(it[0] == paused_at for it in s), 10, 'the state of the paused tick')
+    time.sleep(0.3)   # observe that nothing more comes while paused
+    assert max(clk.snapshot()) == paused_at, 'no /clock after the time the pause reply names'
+    assert max(it[0] for it in st.snapshot()) == paused_at
     stepped = []
     for _ in range(4):
         r = probe.call(Trigger, '/capsule_simulator/step')
@@ -283,9 +293,13 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     (res,) = probe.set_parameters('capsule_simulator', {'publish_rate': 250.0})
     assert res.successful
     n1 = len(clk)
-    clk.wait_for(lambda c: len(c) > n1 + 30, 30, 'clock at the new rate')
-    d = np.diff(sorted(clk.snapshot()[n1 + 10:]))
-    assert np.all(d == 4_000_000)
+    # wait on the state, not on a count: the new rate starts at the next chunk, after whatever
+    # of the old rate was still computed or on its way
+    new_steps = lambda c: int(np.sum(np.diff(sorted(c[n1:])) == 4_000_000))  # noqa: E731
+    clk.wait_for(lambda c: new_steps(c) >= 30, 30, 'clock at the new rate')
+    d = np.diff(sorted(clk.snapshot()[n1:]))
+    first = int(np.flatnonzero(d == 4_000_000)[0])
+    assert np.all(d[first:] == 4_000_000) and np.all(d[:first] == 1_000_000), 'old rate, then only the new'
     assert sim.alive() and drv.alive()
 
 
@@ -384,6 +398,7 @@ def test_plain_force_input_without_handshake(launch, probe):
     probe.backpressure([st, clk])
     sim, _ = start_sim(launch, probe, {'real_time_factor': 1.0, 'coil_sync': False, 'wait_for_recorder': True},
                        driver=False)
+    from std_srvs.srv import SetBool
     clk.wait_for(lambda c: c and max(c) >= 100_000_000, 90, 'sim time 0.1 s')
     pub = probe.publisher('coil/force', WrenchStamped)
     wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/force matched')
@@ -393,11 +408,18 @@ def test_plain_force_input_without_handshake(launch, probe):
     st.wait_for(lambda s: any(it[2][I['late_forces']] >= 1 for it in s), 30, 'late message counted')
     on = next(it for it in sorted(st.snapshot()) if it[2][I['F_e']] == 0.02)
     assert on[2][I['late_forces']] == 1 and on[0] >= 100_000_000
-    off_at = (max(clk.snapshot()) // 1_000_000 + 300) * 1_000_000   # a tick 0.3 s ahead
+    # a future stamp: sent while the simulation is paused, so it is in the simulator's queue
+    # (acknowledged by its reader) before the simulation time can reach it, however slow DDS is
+    res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
+    paused_at = round(float(re.search(r'paused at t = ([\d.]+) s', res.message).group(1)) * NS)
+    off_at = (paused_at // 1_000_000 + 300) * 1_000_000   # a tick 0.3 s of sim time ahead
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(off_at, NS)
     m.wrench.force.x = 0.0
     pub.publish(m)
-    st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 30, 'past the off stamp')
+    from rclpy.duration import Duration
+    assert pub.wait_for_all_acked(Duration(seconds=15)), 'the simulator received the future stamp'
+    probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=False))
+    st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 60, 'past the off stamp')
     rows = {t: row for t, _, row in st.snapshot()}
     assert rows[off_at - 1_000_000][I['F_e']] == 0.02 and rows[off_at][I['F_e']] == 0.0
     assert rows[off_at][I['late_forces']] == 1, 'a future stamp is not late'

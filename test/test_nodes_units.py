@@ -11,7 +11,9 @@ from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.model.dynamics import Dynamics
 from capsule_ros.model.params import CapsuleParams, ParameterError
 from capsule_ros.model.resistance import ResistanceMap
-from capsule_ros.nodes._simcore import (CHUNK_TICKS, NS, STATE_NAMES, ForceSchedule, SimCore, TickGrid)
+from capsule_ros.sim.contract import STATE_NAMES
+from capsule_ros.sim.engine import CHUNK_TICKS, NS, SimCore, TickGrid
+from capsule_ros.sim.force_schedule import ForceSchedule
 from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
 
 
@@ -213,7 +215,9 @@ def test_launch_file_names_the_executables():
     src = (Path(__file__).resolve().parent.parent / 'launch' / 'capsule.launch.py').read_text()
     tree = ast.parse(src)
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    assert {'simulator', 'coil_driver', 'recorder', 'capsule_simulator', 'capsule_recorder'} <= strings
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert {'simulator', 'coil_driver', 'recorder'} <= strings
+    assert {'SIMULATOR_NODE', 'COIL_DRIVER_NODE', 'RECORDER_NODE'} <= names   # from sim/contract.py
 
 
 def test_launcher_refuses_unknown_set_and_picks_a_domain(capsys):

@@ -24,7 +24,8 @@ import sys
 import time
 from typing import Any
 
-from ._common import declare, finite_float, ns_to_time, prepare_environment, run_node
+from ._common import finite_float, ns_to_time, prepare_environment, run_node
+from .params import declare
 
 prepare_environment()
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -67,7 +68,8 @@ class CoilDriver(Node):
                                       'wait until this node subscribes coil/force (empty: any subscriber)')
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
-        self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, 10)
+        # deeper than the default 10: a recorder that falls behind by a window still gets every edge
+        self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, 100)
         self.msg = WrenchStamped()
         self.msg.header.frame_id = 'capsule'
         for name, topic in (('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY),

@@ -43,7 +43,7 @@ import numpy as np
 from ..model.params import CapsuleParams
 from ..sim import scene as sc
 from ..sim.contract import FOLDS, MARKERS, STATE_NAMES, WORLD_FRAME
-from ._common import declare
+from .params import declare
 from ._rawmsg import RawTemplate
 
 __all__ = ['MarkerPublisher', 'MarkerTemplate', 'RateLimiter', 'DEFAULT_RATE', 'DEFAULT_FORCE_SCALE',

@@ -34,8 +34,6 @@ Services (std_srvs/Trigger): ``capsule_replay/pause``, ``capsule_replay/resume``
 """
 from __future__ import annotations
 
-import importlib
-import struct
 import sys
 import threading
 import time
@@ -44,63 +42,29 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from ._common import declare, prepare_environment, run_node
+from ._common import prepare_environment, run_node
+from .params import declare
 from ..sim.contract import CLOCK, REPLAY_NODE
 
 prepare_environment()
-from rcl_interfaces.msg import ParameterType, SetParametersResult  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from ..bag.qos import qos_for_offers  # noqa: E402
 from ..bag.reader import NotMcapError, TruncatedBagWarning, read_raw_messages, summary  # noqa: E402
+from ._rawmsg import clock_ns  # noqa: E402
+from ._subscriptions import message_class  # noqa: E402
 
-__all__ = ['Replay', 'main', 'qos_from_offers']
+__all__ = ['Replay', 'main']
 
 NODE_NAME = REPLAY_NODE
 CLOCK_TOPIC = CLOCK
 PROGRESS_TOPIC = '/capsule_recorder/progress'
-_CLOCK_LE = struct.Struct('<iI')
-_CLOCK_BE = struct.Struct('>iI')
 MAX_RATE = 1000.0
-
-
-def qos_from_offers(offers: list[dict], min_depth: int = 1) -> QoSProfile:
-    """Publisher QoS matching what the recorded publishers offered (default QoS if none).
-
-    A volatile keep-last publisher keeps at least ``min_depth`` messages (the depth is
-    local and does not take part in QoS matching): a reliable subscriber whose side of
-    discovery completes after the first messages still gets them retransmitted.
-    """
-    if not offers:
-        return QoSProfile(depth=max(10, min_depth))
-    def pol(o: dict, key: str) -> str:
-        return str(o.get(key, '')).lower()
-    reliable = any(pol(o, 'reliability') in ('reliable', '1') for o in offers)
-    latched = any(pol(o, 'durability') in ('transient_local', '1') for o in offers)
-    keep_all = all(pol(o, 'history') in ('keep_all', '2') for o in offers)
-    depth = max([int(o.get('depth', 0) or 0) for o in offers] + [1])
-    if not latched:
-        depth = max(depth, min_depth)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def clock_ns(data: bytes) -> int:
-    """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock."""
-    sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-def _import_type(type_name: str) -> Any:
-    package, namespace, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{package}.{namespace}'), name)
 
 
 def _normalize(topic: str) -> str:
@@ -117,11 +81,8 @@ class Replay(Node):
         self._rate = declare(self, 'rate', 1.0, 'playback speed factor (> 0; 2 = twice as fast)',
                              lo=0.0, hi=MAX_RATE, extra='> 0')
         self._loop = bool(declare(self, 'loop', False, 'start again at the end'))
-        # typed without a value: a default of [] would make it a byte array (rclpy infers)
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY,
-                                        _string_array_descriptor(
-                                            'topics to play (empty = all); /clock follows '
-                                            'publish_clock')).value or []
+        topics = declare(self, 'topics', [], 'topics to play (empty = all); /clock follows publish_clock',
+                         array_type=Parameter.Type.STRING_ARRAY, read_only=True) or []
         self._publish_clock = bool(declare(self, 'publish_clock', True,
                                            "play /clock (the recording's, or log times)",
                                            read_only=True))
@@ -165,19 +126,19 @@ class Replay(Node):
             if not selected or ts.message_count == 0:
                 continue
             try:
-                msg_type = _import_type(ts.type)
+                msg_type = message_class(ts.type)
             except (ImportError, AttributeError, ValueError) as exc:
                 self.get_logger().warning(f'topic {name}: type {ts.type!r} not importable ({exc}); '
                                           'not played')
                 continue
             self._pubs[name] = self.create_publisher(
-                msg_type, name, qos_from_offers(ts.offered_qos_profiles, self._depth))
+                msg_type, name, qos_for_offers(ts.offered_qos_profiles, 'publisher', depth=self._depth))
         missing = sorted(wanted - set(info.topics))
         if missing:
             self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
         self._clock_pub = None
         if self._publish_clock and not self._has_clock:
-            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos_from_offers([], self._depth))
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos_for_offers([], 'publisher', depth=self._depth))
         self._total = sum(info.topics[n].message_count for n in self._pubs)
         self.get_logger().info(f'playing {self._path}: {self._total} messages on '
                                f'{len(self._pubs)} topics, {info.duration_ns * 1e-9:.3f} s '
@@ -401,12 +362,6 @@ class Replay(Node):
             self._stop = True
             self._cv.notify_all()
         self._thread.join(timeout=5.0)
-
-
-def _string_array_descriptor(description: str):
-    from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(description=description, type=ParameterType.PARAMETER_STRING_ARRAY,
-                               read_only=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -8,7 +8,11 @@ from typing import Any, Callable, Iterable, Sequence
 
 from ..sim.contract import RECORDER_PROGRESS
 
-__all__ = ['Probe', 'Collector', 'wait_until', 'state_dict']
+__all__ = ['Probe', 'Collector', 'wait_until', 'state_dict', 'COLLECT_DEPTH']
+
+#: default keep-last depth of :meth:`Probe.collect`: deeper than the simulator's back-pressure
+#: window (``recorder_lead``, 250 ticks), as deep as its publishers' history (1000)
+COLLECT_DEPTH = 1000
 
 
 def wait_until(predicate: Callable[[], Any], timeout: float, what: str = 'condition',
@@ -64,7 +68,8 @@ class Probe:
         wait_until(lambda: name in self.node.get_node_names(), timeout, f'node {name}')
 
     # --- topics ------------------------------------------------------------------
-    def collect(self, topic: str, msg_type: Any, qos: Any = 10, keep: Callable[[Any], Any] | None = None,
+    def collect(self, topic: str, msg_type: Any, qos: Any = COLLECT_DEPTH,
+                keep: Callable[[Any], Any] | None = None,
                 raw: bool = False, stamp: Callable[[Any], int] | None = None) -> 'Collector':
         """Subscribe and keep ``keep(msg)``; ``stamp(msg)`` (ns) feeds :meth:`backpressure`."""
         col = Collector(self, topic, msg_type, qos, keep, raw, stamp)
@@ -73,7 +78,8 @@ class Probe:
     def backpressure(self, collectors: Sequence['Collector']) -> None:
         """Act as a recorder for the simulator's back-pressure: publish ``capsule_recorder/progress``
         = the oldest of the latest stamps the ``collectors`` have received, so a simulator running
-        as fast as possible never overruns this probe's keep-last-10 queues."""
+        as fast as possible never overruns this probe's queues: they must be at least as deep as
+        the simulator's ``recorder_lead`` window (250 ticks; :data:`COLLECT_DEPTH` by default)."""
         from rosgraph_msgs.msg import Clock
         pub = self.node.create_publisher(Clock, RECORDER_PROGRESS, 10)
         watched = list(collectors)

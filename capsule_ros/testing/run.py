@@ -51,7 +51,7 @@ class CapsuleRun:
         from sensor_msgs.msg import JointState
 
         self.probe = Probe('capsule_harness', self.domain_id)
-        self._states = self.probe.collect(STATE, JointState, 100, keep=state_dict,
+        self._states = self.probe.collect(STATE, JointState, keep=state_dict,
                                           stamp=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
         if self.recording is None:
             # no recorder: the harness itself holds the simulator back so it loses no state
