@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .model.params import PARAMETER_SPECS, CapsuleParams, ParameterError, unknown_names
+from .model.params import PARAMETER_SPECS, CapsuleParams, ParameterError, show, unknown_names
 from .paths import share_file
 from .sim.contract import SIMULATOR_NODE
 
@@ -56,6 +56,8 @@ def load_parameters_file(path: str | os.PathLike, node: str = SIMULATOR_NODE) ->
         raise ParameterError(f'cannot read parameters file {path}: {exc.strerror or exc}') from None
     except yaml.YAMLError as exc:
         raise ParameterError(f'parameters file {path} is not valid YAML: {_yaml_problem(exc)}') from None
+    except RecursionError:   # the YAML composer recurses once per nesting level
+        raise ParameterError(f'parameters file {path} is nested too deeply') from None
     if not isinstance(doc, Mapping):
         raise ParameterError(f'parameters file {path} must map node names to ros__parameters')
     flat: dict[str, Any] = {}
@@ -66,7 +68,11 @@ def load_parameters_file(path: str | os.PathLike, node: str = SIMULATOR_NODE) ->
             continue
         if not isinstance(body, Mapping) or not isinstance(body.get('ros__parameters'), Mapping):
             raise ParameterError(f'{path}: section {section!r} has no ros__parameters mapping')
-        _flatten('', body['ros__parameters'], flat)
+        try:
+            _flatten('', body['ros__parameters'], flat)
+        except RecursionError:   # nested too deeply, or a YAML alias that contains itself
+            raise ParameterError(f'{path}: section {section!r} is nested too deeply or refers to '
+                                 'itself (a YAML alias inside its own anchor)') from None
         found = True
     if not found:
         raise ParameterError(f'{path}: no section "/**" or "{node}" with ros__parameters')
@@ -86,12 +92,14 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
     for item in items:
         name, sep, text = item.partition('=')
         if not sep or not name:
-            raise ParameterError(f'--set expects NAME=VALUE, got {item!r}')
+            raise ParameterError(f'--set expects NAME=VALUE, got {show(item)}')
         try:
-            value = yaml.safe_load(text)
+            out[name.strip()] = _number_text(yaml.safe_load(text))
         except yaml.YAMLError:
-            raise ParameterError(f'--set {name}: cannot read value {text!r}') from None
-        out[name.strip()] = _number_text(value)
+            raise ParameterError(f'--set {name}: cannot read value {show(text)}') from None
+        except RecursionError:
+            raise ParameterError(f'--set {name}: the value is nested too deeply or refers to '
+                                 'itself') from None
     return out
 
 
@@ -121,9 +129,10 @@ def load_capsule_params(path: str | os.PathLike | None = None,
         bad = unknown_names(overrides)
         if bad:
             known = ', '.join(s.name for s in PARAMETER_SPECS)
-            raise ParameterError(f'unknown parameter(s) {", ".join(bad)}; known: {known}, folds.*')
+            named = ', '.join(show(b) for b in bad[:5]) + (f' (+{len(bad) - 5} more)' if len(bad) > 5 else '')
+            raise ParameterError(f'unknown parameter(s) {named}; known: {known}, folds.*')
         flat.update(overrides)
     for name, value in flat.items():
         if isinstance(value, float) and not math.isfinite(value):
-            raise ParameterError(f'{name} must be finite, got {value!r}')
+            raise ParameterError(f'{show(name)} must be finite, got {value!r}')
     return CapsuleParams.from_flat(flat, strict=True)

@@ -11,6 +11,7 @@ An argument left at ``''`` sets nothing: the params file's value stands.
 """
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
+from .model.params import show
 from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
 __all__ = ['LaunchArgument', 'ARGUMENTS', 'node_overrides', 'recording', 'write_overrides', 'LaunchArgumentError']
@@ -34,18 +36,38 @@ def _bool(text: str) -> bool:
         return True
     if low in ('false', '0', 'no', 'off'):
         return False
-    raise ValueError(f'not a boolean: {text!r}')
+    raise ValueError('not a boolean (true/false)')
 
 
 def _float(text: str) -> float:
-    return float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError('not a number') from None
+    if not math.isfinite(value):
+        raise ValueError('not a finite number')
+    return value
 
 
 def _str_list(text: str) -> list[str]:
-    value = yaml.safe_load(text) if text.strip().startswith('[') else text.split(',')
+    if text.strip().startswith('['):
+        try:
+            value = yaml.safe_load(text)
+        except (yaml.YAMLError, RecursionError) as exc:
+            raise ValueError(f'not a list of names: {_first_line(exc)}') from None
+    else:
+        value = text.split(',')
     if not isinstance(value, list):
-        raise ValueError(f'not a list: {text!r}')
+        raise ValueError('not a list')
+    for v in value:
+        if not isinstance(v, str) and (isinstance(v, (bool, list, dict)) or v is None):
+            raise ValueError(f'not a list of names: holds {show(v)}')
     return [str(v).strip() for v in value if str(v).strip()]
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 @dataclass(frozen=True)
@@ -103,13 +125,13 @@ def node_overrides(values: Mapping[str, str]) -> dict[str, dict[str, Any]]:
     for name, text in values.items():
         arg = _BY_NAME.get(name)
         if arg is None:
-            raise LaunchArgumentError(f'unknown launch argument {name!r} (known: '
+            raise LaunchArgumentError(f'unknown launch argument {show(name)} (known: '
                                       f'{", ".join(sorted(_BY_NAME))})')
         text = '' if text is None else str(text)
         try:
             value = arg.parse(text) if text.strip() else None
         except ValueError as exc:
-            raise LaunchArgumentError(f'launch argument {name}:={text!r}: {exc}') from None
+            raise LaunchArgumentError(f'launch argument {name}:={show(text)}: {exc}') from None
         if arg.node is not None and value is not None:
             out[arg.node][arg.target] = value
     if recording(values):
@@ -123,7 +145,7 @@ def recording(values: Mapping[str, str]) -> bool:
     try:
         return _bool(text)
     except ValueError:
-        raise LaunchArgumentError(f'launch argument record:={text!r}: not a boolean') from None
+        raise LaunchArgumentError(f'launch argument record:={show(text)}: not a boolean') from None
 
 
 def write_overrides(overrides: Mapping[str, Mapping[str, Any]], path: str | os.PathLike | None = None

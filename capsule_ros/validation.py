@@ -11,5 +11,8 @@ def finite_float(value: Any) -> float | None:
     """``float(value)`` when it is a finite real number (int or float, not bool), else None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:   # an int beyond the float range
+        return None
     return value if math.isfinite(value) else None

@@ -8,6 +8,7 @@ so one parameters file feeds the command line and the nodes alike.
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
@@ -21,6 +22,32 @@ class ParameterError(ValueError):
     """A parameter is missing, of the wrong type, out of range or inconsistent."""
 
 
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+_SHOW.maxlist = _SHOW.maxtuple = 6
+
+
+def show(value: Any) -> str:
+    """A short ``repr`` for a message: a hostile value (a huge list, a long string) stays one line."""
+    return _SHOW.repr(value)
+
+
+def number(name: str, value: Any) -> float:
+    """``value`` as a finite float, else :class:`ParameterError` naming ``name``.
+
+    Refuses bools and non-numbers, non-finite values and integers too large for a float
+    (``float(10**400)`` raises ``OverflowError``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f'{name} must be a number, got {show(value)}')
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ParameterError(f'{name} = {show(value)} is out of range (too large for a float)') from None
+    if not math.isfinite(value):
+        raise ParameterError(f'{name} must be finite, got {value!r}')
+    return value
+
+
 @dataclass(frozen=True)
 class Fold:
     """One circular/haustral fold, eq. (1): ``f = h cos(pi (x - x_b) / (2 w))``."""
@@ -30,10 +57,8 @@ class Fold:
     w: float    #: half-width [m]
 
     def __post_init__(self) -> None:
-        for name, value in (('folds.position', self.x_b), ('folds.height', self.h),
-                            ('folds.half_width', self.w)):
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ParameterError(f'{name} must be a finite number, got {value!r}')
+        for attr, name in (('x_b', 'folds.position'), ('h', 'folds.height'), ('w', 'folds.half_width')):
+            object.__setattr__(self, attr, number(name, getattr(self, attr)))
         if self.h < 0.0:
             raise ParameterError(f'folds.height must be >= 0, got {self.h!r}')
         if not 0.0 < self.w <= MAX_HALF_WIDTH:
@@ -56,11 +81,7 @@ class ParamSpec:
     doc: str
 
     def check(self, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f'{self.name} must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            raise ParameterError(f'{self.name} must be finite, got {value!r}')
+        value = number(self.name, value)
         if value < self.lo or (self.lo_open and value == self.lo) or value > self.hi:
             bracket = '(' if self.lo_open else '['
             raise ParameterError(
@@ -94,9 +115,19 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(ParamSpec(*row) for row in (
 ))
 #: the smallest normal load G the equilibrium of eq. (27) is solved for [N]
 MIN_LOAD = 1e-6
+#: the longest x_c span, summed over the folds, over which the resistance map solves eq. (27) [m]:
+#: a fold is under the capsule for 2 w + L + 2 R of travel, solved every 10 um (the default map
+#: step), ~0.5 ms per solve, so 2 m is 2e5 solves, a minute or two of start-up.  Table 1: 29 mm
+MAX_CONTACT_SPAN = 2.0
+#: the shortest time scale of eqs. (29)-(31) accepted [s] (:meth:`CapsuleParams.fastest_time_scale`):
+#: the explicit integrator needs ~0.3 / tau steps per simulated second (measured: 1e8 steps/s at
+#: tau = 3 ns, ~10 s of computing per simulated second).  Table 1 has tau = 1e-4 s.
+MIN_TIME_SCALE = 1e-6
 #: widest fold accepted [m] (intestinal folds are mm wide; the map spans the fold at 10 um steps)
 MAX_HALF_WIDTH = 0.05
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
+#: the most folds that fit in MAX_CONTACT_SPAN (each spans at least 2 R of the smallest capsule)
+MAX_FOLDS = int(MAX_CONTACT_SPAN / (2.0 * _SPEC_BY_NAME['capsule.radius'].lo))
 
 #: Table 1 fold (x_b = 12.66 mm, h = 1.67 mm, w = 1.665 mm).
 DEFAULT_FOLD = Fold(12.66e-3, 1.67e-3, 1.665e-3)
@@ -127,11 +158,12 @@ class CapsuleParams:
     def __post_init__(self) -> None:
         for spec in PARAMETER_SPECS:
             spec.check(getattr(self, spec.attr))
-        if not isinstance(self.folds, tuple):
-            object.__setattr__(self, 'folds', tuple(self.folds))
+        if not isinstance(self.folds, (tuple, list)):
+            raise ParameterError(f'folds must be a tuple of Fold objects, got {show(self.folds)}')
+        object.__setattr__(self, 'folds', tuple(self.folds))
         for f in self.folds:
             if not isinstance(f, Fold):
-                raise ParameterError(f'folds must hold Fold objects, got {f!r}')
+                raise ParameterError(f'folds must hold Fold objects, got {show(f)}')
         ordered = sorted(self.folds, key=lambda f: f.x_b)
         for a, b in zip(ordered, ordered[1:]):
             if b.x_b - b.w < a.x_b + a.w:
@@ -145,9 +177,39 @@ class CapsuleParams:
             if f.h > self.R:
                 raise ParameterError(f'folds.height = {f.h!r} m is higher than the capsule radius '
                                      f'R = {self.R!r} m: outside the contact model (eqs. 3-13)')
+        span = sum(2.0 * f.w + self.L + 2.0 * self.R for f in ordered if f.h > 0.0)
+        if span > MAX_CONTACT_SPAN:
+            raise ParameterError(
+                f'folds: {len(ordered)} folds under a capsule of L + 2 R = {self.L + 2 * self.R:.3g} m '
+                f'make a contact span of {span:.3g} m, more than {MAX_CONTACT_SPAN:g} m to tabulate '
+                '(the resistance map solves eq. (27) every 10 um of it)')
         if self.G < MIN_LOAD:
             raise ParameterError(f'the normal load G = {self.G!r} N (weight, or (m_m + m_c) g) is below '
                                  f'{MIN_LOAD} N: no equilibrium of eq. (27) to solve for')
+        tau, what = self.fastest_time_scale()
+        if tau < MIN_TIME_SCALE:
+            raise ParameterError(
+                f'{what} = {tau:.3g} s is shorter than {MIN_TIME_SCALE:g} s: the integrator of eqs. '
+                '(29)-(31) would need more than ~3e5 steps per simulated second (softer springs, '
+                'lower damping or larger masses)')
+
+    def fastest_time_scale(self) -> tuple[float, str]:
+        """The shortest time scale of the relative motion of eqs. (29)-(31) [s], and its name.
+
+        With the reduced mass ``m = m_m m_c / (m_m + m_c)``: the damping time ``m / c`` and
+        ``sqrt(m / (k + k1 + k2))`` (1 / the angular frequency with every spring engaged).
+        The explicit integrator's step is bounded by it, whatever the tolerance."""
+        m = self.m_m * self.m_c / (self.m_m + self.m_c)
+        stiff = self.k + self.k1 + self.k2
+        out = [(math.inf, '')]
+        if self.c > 0.0:
+            out.append((m / self.c, 'the damping time m / spring.damping (m = the reduced mass of '
+                        'capsule.inner_mass and capsule.shell_mass)'))
+        if stiff > 0.0:
+            out.append((math.sqrt(m / stiff), 'the spring time sqrt(m / (spring.stiffness + '
+                        'spring.front_stiffness + spring.rear_stiffness)) (m = the reduced mass of '
+                        'capsule.inner_mass and capsule.shell_mass)'))
+        return min(out)
 
     @property
     def G(self) -> float:
@@ -191,17 +253,16 @@ class CapsuleParams:
                 if isinstance(col, (int, float)) and not isinstance(col, bool):
                     col = [col]
                 if not isinstance(col, (list, tuple)):
-                    raise ParameterError(f'{key} must be a list of numbers, got {col!r}')
-                cols.append(list(col))
+                    raise ParameterError(f'{key} must be a list of numbers, got {show(col)}')
+                cols.append([number(key, v) for v in col])
             if len({len(c) for c in cols}) != 1:
                 raise ParameterError(
                     'folds.position, folds.height and folds.half_width must have the same '
                     f'length, got {[len(c) for c in cols]}')
-            for key, col in zip(FOLD_KEYS, cols):
-                for v in col:
-                    if isinstance(v, bool) or not isinstance(v, (int, float)):
-                        raise ParameterError(f'{key} must hold numbers, got {v!r}')
-            kwargs['folds'] = tuple(Fold(float(x), float(h), float(w)) for x, h, w in zip(*cols))
+            if len(cols[0]) > MAX_FOLDS:   # before building them: a hostile list can be huge
+                raise ParameterError(f'folds: {len(cols[0])} folds, more than the {MAX_FOLDS} that fit '
+                                     f'in the contact span of {MAX_CONTACT_SPAN:g} m')
+            kwargs['folds'] = tuple(Fold(x, h, w) for x, h, w in zip(*cols))
         elif strict:
             raise ParameterError('missing parameters folds.position/height/half_width')
         return cls(**kwargs)

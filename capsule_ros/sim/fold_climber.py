@@ -22,12 +22,22 @@ The rule, in simulation time:
   so "in contact" means "resisting contact within the last window".  With Coulomb friction a drive kept high on flat tissue would
   accelerate the capsule without bound, so the controller never stays raised
   longer than it needs.
+* **time going back** (the simulator was reset): start afresh, as a new controller would
+  (cruise, no history; the counters keep counting).
+
+Memory is bounded: samples closer than ``speed_window / 1000`` to the last one kept are not
+stored (a flood at one stamp keeps one), and at most ``MAX_HISTORY`` are.
 """
 from __future__ import annotations
 
 import math
 from collections import deque
 from dataclasses import dataclass
+
+from ..validation import finite_float
+
+#: the most (t, x_c) samples kept, whatever the settings and the sample rate
+MAX_HISTORY = 100_000
 
 
 @dataclass(frozen=True)
@@ -50,11 +60,11 @@ class ClimberSettings:
                      'duty_step', 'stall_window', 'stall_distance', 'contact_force', 'max_speed',
                      'speed_window'):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (finite_float(v) is not None and v > 0):
                 raise ValueError(f'{name} must be a positive finite number, got {v!r}')
         for name in ('cruise_duty', 'max_duty'):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 < v < 1.0):
+            if not (finite_float(v) is not None and 0.0 < v < 1.0):
                 raise ValueError(f'{name} must be in (0, 1), got {v!r}')
         if self.cruise_amplitude > self.max_amplitude:
             raise ValueError('cruise_amplitude must not exceed max_amplitude')
@@ -77,18 +87,23 @@ class FoldClimber:
 
     def __init__(self, settings: ClimberSettings = ClimberSettings()) -> None:
         self.s = settings
+        self._spacing = settings.speed_window / 1000.0   # closer samples are not stored
         self.reset()
 
     def reset(self) -> None:
-        s = self.s
-        self.command = Command(s.cruise_amplitude, s.cruise_duty, s.frequency, 'cruise')
-        self._history: deque[tuple[float, float]] = deque()
-        self._last_raise = -math.inf
-        self._last_contact = -math.inf
-        self._resume: tuple[float, float] | None = None   # drive to resume a climb from
+        """A new controller: cruise, no history, counters at 0."""
+        self._restart()
         self.raises = 0
         self.crossings = 0
         self.releases = 0
+
+    def _restart(self) -> None:
+        s = self.s
+        self.command = Command(s.cruise_amplitude, s.cruise_duty, s.frequency, 'cruise')
+        self._history: deque[tuple[float, float]] = deque(maxlen=MAX_HISTORY)
+        self._last_raise = -math.inf
+        self._last_contact = -math.inf
+        self._resume: tuple[float, float] | None = None   # drive to resume a climb from
 
     def update(self, t: float, x_c: float, f_x: float) -> Command:
         s = self.s
@@ -96,9 +111,10 @@ class FoldClimber:
             return self.command          # refuse non-finite input: keep the last command
         h = self._history
         if h and t < h[-1][0]:
-            h.clear()                    # time went back (reset): start afresh
-            self._last_raise = -math.inf
-        h.append((t, x_c))
+            self._restart()              # time went back (reset): start afresh
+            h = self._history
+        if not h or t - h[-1][0] >= self._spacing:
+            h.append((t, x_c))
         while len(h) > 2 and h[1][0] <= t - s.stall_window:
             h.popleft()
         resisting = -f_x > s.contact_force
