@@ -12,7 +12,6 @@ part of such a file into a complete one that other tools (rosbags, ``ros2 bag``)
 from __future__ import annotations
 
 import os
-import struct
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,14 +100,11 @@ def _check_magic(path: Path) -> None:
                            f'{MCAP_MAGIC!r})')
 
 
-# everything a cut or damaged file can make the record parser raise
-_READ_ERRORS = (McapError, struct.error, ValueError, EOFError, UnicodeDecodeError, IndexError,
-                KeyError, MemoryError)
-try:  # zstandard's error is not a ValueError
-    import zstandard as _zstd
-    _READ_ERRORS = _READ_ERRORS + (_zstd.ZstdError,)
-except ImportError:  # pragma: no cover
-    pass
+# Whatever the record parser raises on the bytes of a cut or damaged file means "unreadable
+# from here": McapError, struct.error, EOFError, UnicodeDecodeError, IndexError, KeyError,
+# MemoryError, OverflowError (a length field beyond an index), zstandard.ZstdError, lz4's
+# RuntimeError ... (found by test_bag_hostile.py).  The parser is handed untrusted bytes.
+_READ_ERRORS = (Exception,)
 
 
 class _Scan:
@@ -168,7 +164,8 @@ class _Scan:
     def warn_if_truncated(self, what: str) -> None:
         if self.stop_reason is not None:
             warnings.warn(f'{self.path}: {what}; {self.stop_reason}. The file was not closed '
-                          'properly (crash or kill?)', TruncatedBagWarning, stacklevel=3)
+                          'properly (crash, kill, full disk?) or is damaged', TruncatedBagWarning,
+                          stacklevel=3)
 
 
 def _normalize_topics(topics: Iterable[str] | str | None) -> set[str] | None:
@@ -215,6 +212,7 @@ def read_messages(path: str | os.PathLike,
     scan = _Scan(Path(path))
     wanted = _normalize_topics(topics)
     decoders: dict[int, Any] = {}
+    undecodable: dict[str, int] = {}
     count = 0
     for record in scan.records():
         if type(record) is not Message:
@@ -241,8 +239,16 @@ def read_messages(path: str | os.PathLike,
         elif decoder is False:
             continue
         topic, fn = decoder
+        try:
+            msg = fn(record.data)
+        except Exception as exc:   # bytes that are not a message of the schema (a foreign file)
+            if topic not in undecodable:
+                warnings.warn(f'{path}: a message on {topic} does not decode as its schema '
+                              f'({type(exc).__name__}); yielding its raw bytes', stacklevel=2)
+            undecodable[topic] = undecodable.get(topic, 0) + 1
+            msg = bytes(record.data)
         count += 1
-        yield BagMessage(topic, record.log_time, fn(record.data))
+        yield BagMessage(topic, record.log_time, msg)
     scan.warn_if_truncated(f'read {count} messages')
 
 
@@ -274,7 +280,7 @@ def summary(path: str | os.PathLike) -> BagSummary:
             meta = record.metadata
             try:
                 qos = parse_qos_profiles_yaml(meta.get('offered_qos_profiles', ''))
-            except (ValueError, yaml.YAMLError):
+            except (ValueError, yaml.YAMLError, RecursionError):
                 qos = []
             topics[record.id] = TopicSummary(
                 topic=record.topic, type=schema.name if schema else '',
@@ -294,7 +300,7 @@ def summary(path: str | os.PathLike) -> BagSummary:
     if text:
         try:
             out.rosbag2 = yaml.safe_load(text)
-        except yaml.YAMLError:
+        except (yaml.YAMLError, RecursionError):
             out.rosbag2 = None
     out.chunk_count = scan.chunk_count
     return out
@@ -320,7 +326,9 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
                 continue
             cid = channel_map.get(record.channel_id)
             if cid is None:
-                channel = scan.channels[record.channel_id]
+                channel = scan.channels.get(record.channel_id)
+                if channel is None:   # a message before its channel (a damaged file): unreadable
+                    continue
                 schema = scan.schemas.get(channel.schema_id)
                 cid = writer.add_topic_with_schema(
                     TopicInfo(channel.topic, schema.name if schema else '',

@@ -112,7 +112,10 @@ class BagWriter:
         self._added = 0  # bytes of message records given to the mcap writer
         self._added_at_last_write = 0
         self._sink = _DirectSink(self.path, self._mark_written)
-        self._mcap = Writer(self._sink, chunk_size=int(chunk_size), compression=comp)
+        # enable_data_crcs: the DataEnd record holds the CRC of the whole data section, so a
+        # reader notices damage the chunk CRCs do not cover (a record's opcode or length)
+        self._mcap = Writer(self._sink, chunk_size=int(chunk_size), compression=comp,
+                            enable_data_crcs=True)
         self._mcap.start(profile='ros2', library=library)
         self._schemas: dict[str, int] = {}
         self._topics: list[TopicInfo] = []
@@ -205,7 +208,7 @@ class BagWriter:
                 'name': t.name,
                 'type': t.type,
                 'serialization_format': t.serialization_format,
-                'offered_qos_profiles': parse_qos_profiles_yaml(t.offered_qos_profiles),
+                'offered_qos_profiles': _qos_or_none(t.offered_qos_profiles),
                 'type_description_hash': t.type_hash,
             },
             'message_count': counts[i + 1],
@@ -245,6 +248,14 @@ class BagWriter:
             self._mcap.finish()
         finally:
             self._sink.close(fsync)
+
+
+def _qos_or_none(text: str) -> list:
+    """The offered QoS profiles of a channel, or [] when its text is not one (a foreign file)."""
+    try:
+        return parse_qos_profiles_yaml(text)
+    except (ValueError, yaml.YAMLError, RecursionError):
+        return []
 
 
 _SPLIT_RE = r'_(\d+)\.mcap$'

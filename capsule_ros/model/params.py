@@ -117,12 +117,27 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(ParamSpec(*row) for row in (
 MIN_LOAD = 1e-6
 #: the longest x_c span, summed over the folds, over which the resistance map solves eq. (27) [m]:
 #: a fold is under the capsule for 2 w + L + 2 R of travel, solved every 10 um (the default map
-#: step), ~0.5 ms per solve, so 2 m is 2e5 solves, a minute or two of start-up.  Table 1: 29 mm
+#: step), so 2 m is 2e5 solves.  Table 1: 29 mm
 MAX_CONTACT_SPAN = 2.0
+#: the largest (contact span) x (L + 2 R) [m^2]: each solve integrates the capsule's length in
+#: 0.5 mm quadrature panels, so the map's cost grows with this product.  Table 1: 7.6e-4 m^2, 1.3 s;
+#: 0.05 m^2 is ~70 times that (a minute or two).  Measured: L = 1 m, R = 72 mm (1.4 m^2) did not
+#: map 400 nodes in 20 s
+MAX_CONTACT_AREA = 0.05
 #: the shortest time scale of eqs. (29)-(31) accepted [s] (:meth:`CapsuleParams.fastest_time_scale`):
 #: the explicit integrator needs ~0.3 / tau steps per simulated second (measured: 1e8 steps/s at
 #: tau = 3 ns, ~10 s of computing per simulated second).  Table 1 has tau = 1e-4 s.
 MIN_TIME_SCALE = 1e-6
+#: narrowest contact patch on flat tissue accepted [m] (its width across the capsule,
+#: 2 sqrt(2 R delta)): the surface quadrature of the contact model (0.5 mm panels) cannot resolve
+#: a narrower one and the equilibrium of eq. (27) stops converging.  Measured on Table 1 with E
+#: raised: a 47 um patch maps in 3.6 s, 32 um takes 66 s with 418 of 2974 nodes unconverged,
+#: 22 um does not finish.  Table 1: 1 mm; the paper's stiffest tissue (200 kPa): 0.8 mm
+MIN_CONTACT_WIDTH = 60e-6
+#: deepest flat-tissue penetration accepted, as a fraction of R: deeper, the tissue would reach
+#: above the capsule's axis, outside the contact model (as a fold higher than R).  Measured: 0.96 R
+#: maps in 0.5 s; 70 R leaves 1386 of 2974 nodes unconverged, 4.8e5 R does not finish in minutes
+MAX_PENETRATION = 1.0
 #: widest fold accepted [m] (intestinal folds are mm wide; the map spans the fold at 10 um steps)
 MAX_HALF_WIDTH = 0.05
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
@@ -177,21 +192,44 @@ class CapsuleParams:
             if f.h > self.R:
                 raise ParameterError(f'folds.height = {f.h!r} m is higher than the capsule radius '
                                      f'R = {self.R!r} m: outside the contact model (eqs. 3-13)')
-        span = sum(2.0 * f.w + self.L + 2.0 * self.R for f in ordered if f.h > 0.0)
-        if span > MAX_CONTACT_SPAN:
+        size = self.L + 2.0 * self.R
+        span = sum(2.0 * f.w + size for f in ordered if f.h > 0.0)
+        if span > MAX_CONTACT_SPAN or span * size > MAX_CONTACT_AREA:
             raise ParameterError(
-                f'folds: {len(ordered)} folds under a capsule of L + 2 R = {self.L + 2 * self.R:.3g} m '
-                f'make a contact span of {span:.3g} m, more than {MAX_CONTACT_SPAN:g} m to tabulate '
-                '(the resistance map solves eq. (27) every 10 um of it)')
+                f'folds: {len(ordered)} folds under a capsule of capsule.length + 2 capsule.radius = '
+                f'{size:.3g} m make a contact span of {span:.3g} m: more than the resistance map '
+                f'computes in minutes (a span of at most {MAX_CONTACT_SPAN:g} m and span x '
+                f'(L + 2 R) of at most {MAX_CONTACT_AREA:g} m^2; eq. (27) is solved every 10 um of '
+                'the span, integrating L + 2 R in 0.5 mm panels)')
         if self.G < MIN_LOAD:
             raise ParameterError(f'the normal load G = {self.G!r} N (weight, or (m_m + m_c) g) is below '
                                  f'{MIN_LOAD} N: no equilibrium of eq. (27) to solve for')
+        self._check_load()
         tau, what = self.fastest_time_scale()
         if tau < MIN_TIME_SCALE:
             raise ParameterError(
                 f'{what} = {tau:.3g} s is shorter than {MIN_TIME_SCALE:g} s: the integrator of eqs. '
                 '(29)-(31) would need more than ~3e5 steps per simulated second (softer springs, '
                 'lower damping or larger masses)')
+
+    def flat_load(self, delta: float) -> float:
+        """F_y on flat tissue at penetration ``delta`` and gamma = 0 [N] (:func:`flat_load`)."""
+        return flat_load(self.R, self.L, self.E, self.H, delta)
+
+    def _check_load(self) -> None:
+        light, heavy = load_range(self.R, self.L, self.E, self.H)
+        names = ('weight (or (m_m + m_c) gravity), tissue.young_modulus, tissue.thickness, '
+                 'capsule.radius, capsule.length')
+        if self.G < light:
+            raise ParameterError(
+                f'the normal load G = {self.G:.3g} N is too light for this tissue: the contact patch '
+                f'on flat tissue would be narrower than {MIN_CONTACT_WIDTH * 1e6:g} um (at least '
+                f'{light:.3g} N needed), below what the contact model resolves; check {names}')
+        if self.G > heavy:
+            raise ParameterError(
+                f'the normal load G = {self.G:.3g} N is too heavy for this tissue: the capsule would '
+                f'sink deeper than {MAX_PENETRATION:g} R into flat tissue (at most {heavy:.3g} N), '
+                f'outside the contact model; check {names}')
 
     def fastest_time_scale(self) -> tuple[float, str]:
         """The shortest time scale of the relative motion of eqs. (29)-(31) [s], and its name.
@@ -266,6 +304,30 @@ class CapsuleParams:
         elif strict:
             raise ParameterError('missing parameters folds.position/height/half_width')
         return cls(**kwargs)
+
+
+def flat_load(R: float, L: float, E: float, H: float, delta: float) -> float:
+    """F_y on flat tissue at penetration ``delta`` and gamma = 0 [N], in closed form.
+
+    Eqs. (4)-(6) with f = 0, ``sigma = E delta(x, z) / H``, integrated over the cylinder (length L)
+    and the two half-spheres (one sphere's footprint), for ``0 <= delta <= R``.  Used only to check
+    that a load makes a contact the model can compute (:func:`load_range`); the equilibrium itself
+    is solved numerically by :mod:`capsule_ros.model.equilibrium` (they agree to 1e-6).
+    """
+    d = min(max(delta, 0.0), R)
+    a2 = 2.0 * R * d - d * d                       # (half-width of the contact)^2
+    a = math.sqrt(a2)
+    cylinder = R * R * math.asin(min(a / R, 1.0)) - a * (R - d)
+    sphere = math.pi * a2 * (d - R) + 2.0 * math.pi / 3.0 * (R ** 3 - (R - d) ** 3)
+    return E / H * (L * cylinder + sphere)
+
+
+def load_range(R: float, L: float, E: float, H: float) -> tuple[float, float]:
+    """(lightest, heaviest) normal load G [N] whose flat-tissue contact the model computes: a patch
+    at least MIN_CONTACT_WIDTH wide, a penetration of at most MAX_PENETRATION R."""
+    half = 0.5 * MIN_CONTACT_WIDTH
+    return (flat_load(R, L, E, H, R - math.sqrt(R * R - half * half)),
+            flat_load(R, L, E, H, MAX_PENETRATION * R))
 
 
 def unknown_names(values: Mapping[str, Any], extra: set[str] | frozenset[str] = frozenset()) -> list[str]:
