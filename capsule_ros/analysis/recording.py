@@ -24,7 +24,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from ..model.params import CapsuleParams, ParameterError
-from ..sim.contract import COIL_FORCE, IMPACTS, SIMULATOR_NODE, STATE
+from ..sim.contract import COIL_FORCE, IMPACTS, SIMULATOR_NODE, STATE, TOPIC_TYPES
 from .motion import REQUIRED_STATE, AnalysisError, Summary, analyze_series
 
 __all__ = ['Recording', 'recording_files', 'load_recording', 'params_from_events', 'params_for',
@@ -39,6 +39,10 @@ PARAM_EVENTS_TOPIC = '/parameter_events'   # ROS's own topic
 #: event name of the exact state at an excitation edge, read when a recording has it.  Not a
 #: name of the contract (``sim.contract.EVENT_NAMES``): the simulator does not publish it
 FORCE_CHANGE = 'force_change'
+#: the type each topic read must have (a foreign file may hold another one under the same name)
+EXPECTED_TYPES = {STATE_TOPIC: TOPIC_TYPES[STATE], COIL_TOPIC: TOPIC_TYPES[COIL_FORCE],
+                  IMPACTS_TOPIC: TOPIC_TYPES[IMPACTS],
+                  PARAM_EVENTS_TOPIC: 'rcl_interfaces/msg/ParameterEvent'}
 _PARAMS_NEEDED = ('folds.position', 'folds.height', 'folds.half_width')
 
 
@@ -186,7 +190,7 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
     log_lo = log_hi = None
     truncated = []
     renamed = False
-    wanted = [STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC, *extra]
+    wrong_type: dict[str, str] = {}
     for p in paths:
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
@@ -195,6 +199,10 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             topics.setdefault(name, ts.type)
             if ts.message_count:
                 counts[name] = counts.get(name, 0) + ts.message_count
+            if name in EXPECTED_TYPES and ts.type != EXPECTED_TYPES[name]:
+                wrong_type[name] = ts.type
+        wanted = [t for t in (STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC)
+                  if t not in wrong_type] + sorted(extra)
         if info.start_ns is not None:
             log_lo = info.start_ns if log_lo is None else min(log_lo, info.start_ns)
             log_hi = info.end_ns if log_hi is None else max(log_hi, info.end_ns)
@@ -203,7 +211,7 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             for topic, log_ns, msg in read_messages(p, topics=wanted):
                 if topic in extras:
                     extras[topic].append((log_ns, msg))
-                if isinstance(msg, (bytes, bytearray)):
+                if isinstance(msg, (bytes, bytearray)) or topic in wrong_type:
                     continue
                 if topic == STATE_TOPIC:
                     n = tuple(msg.name)
@@ -238,6 +246,12 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             elif 'cannot decode' not in str(w.message):
                 warnings.warn(w.message, w.category)
     where = paths[0] if len(paths) == 1 else f'{paths[0]} (+{len(paths) - 1} split files)'
+    if STATE_TOPIC in wrong_type:
+        raise AnalysisError(f'{where}: {STATE_TOPIC} is of type {wrong_type[STATE_TOPIC] or "unknown"}, '
+                            f'not {EXPECTED_TYPES[STATE_TOPIC]}: not a recording of {SIMULATOR_NODE}')
+    for name, kind in sorted(wrong_type.items()):
+        warnings.warn(f'{where}: {name} is of type {kind or "unknown"}, not {EXPECTED_TYPES[name]}; '
+                      'ignored')
     if names is None:
         seen = ', '.join(sorted(counts)) or 'none'
         raise AnalysisError(f'{where}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '

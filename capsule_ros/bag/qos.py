@@ -72,12 +72,19 @@ def qos_profiles_yaml(profiles: Iterable[Any]) -> str:
 
 
 def parse_qos_profiles_yaml(text: str) -> list[dict[str, Any]]:
-    """Inverse of :func:`qos_profiles_yaml` (accepts rosbag2's older integer policies too)."""
+    """Inverse of :func:`qos_profiles_yaml` (accepts rosbag2's older integer policies too).
+
+    ``ValueError`` when ``text`` is not a YAML sequence of mappings (a foreign or damaged file:
+    bad YAML, an alias that contains itself, a list of lists ...)."""
     if not text:
         return []
-    items = yaml.safe_load(text)
-    if not isinstance(items, list):
-        raise ValueError(f'offered_qos_profiles is not a YAML sequence: {text[:80]!r}')
+    try:
+        items = yaml.safe_load(text)
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise ValueError(f'offered_qos_profiles is not YAML ({type(exc).__name__}): '
+                         f'{text[:80]!r}') from None
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise ValueError(f'offered_qos_profiles is not a YAML sequence of profiles: {text[:80]!r}')
     return items
 
 

@@ -280,7 +280,7 @@ def summary(path: str | os.PathLike) -> BagSummary:
             meta = record.metadata
             try:
                 qos = parse_qos_profiles_yaml(meta.get('offered_qos_profiles', ''))
-            except (ValueError, yaml.YAMLError, RecursionError):
+            except ValueError:
                 qos = []
             topics[record.id] = TopicSummary(
                 topic=record.topic, type=schema.name if schema else '',
@@ -310,9 +310,10 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     """Copy the readable part of a crashed (unfinished) MCAP into a complete new file ``dst``.
 
     Schemas, channels (with their metadata) and messages are copied as they
-    are; the result has a summary, footer and rosbag2 metadata record, so tools
-    that need them (rosbags, ``ros2 bag``) can open it.  Returns the number of
-    messages copied; ``dst`` is never overwritten.
+    are (a channel's QoS text that is not QoS profiles is left out); the result has a
+    summary, footer and rosbag2 metadata record, so tools that need them (rosbags,
+    ``ros2 bag``) can open it.  Returns the number of messages copied; ``dst`` is
+    never overwritten.
     """
     from .writer import BagWriter, TopicInfo
 
@@ -330,9 +331,13 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
                 if channel is None:   # a message before its channel (a damaged file): unreadable
                     continue
                 schema = scan.schemas.get(channel.schema_id)
+                qos = channel.metadata.get('offered_qos_profiles', '')
+                try:
+                    parse_qos_profiles_yaml(qos)
+                except ValueError:   # not QoS profiles (a foreign file): rosbags would refuse it
+                    qos = ''
                 cid = writer.add_topic_with_schema(
-                    TopicInfo(channel.topic, schema.name if schema else '',
-                              channel.metadata.get('offered_qos_profiles', ''),
+                    TopicInfo(channel.topic, schema.name if schema else '', qos,
                               channel.metadata.get('topic_type_hash', ''),
                               channel.message_encoding),
                     schema.encoding if schema else '', schema.data if schema else b'')

@@ -254,7 +254,7 @@ def _qos_or_none(text: str) -> list:
     """The offered QoS profiles of a channel, or [] when its text is not one (a foreign file)."""
     try:
         return parse_qos_profiles_yaml(text)
-    except (ValueError, yaml.YAMLError, RecursionError):
+    except ValueError:
         return []
 
 
