@@ -14,6 +14,9 @@ but rosbags ("File end magic is invalid") and ``ros2 bag`` refuse it until
     from capsule_ros.bag import recover
     recover('killed.mcap', 'killed-recovered.mcap')   # messages copied; never overwrites
 
+A full disk or a file-size limit raises :class:`BagWriteError` once; the file keeps every
+message the writer counts as written, and ``lost`` counts the others (see ``writer``).
+
 QoS: :func:`qos_for_offers` is the QoS rule of an endpoint matching recorded or live
 publishers' offers (the recorder's subscriptions, the replay's publishers).
 """
@@ -21,10 +24,11 @@ from .reader import (BagMessage, BagSummary, NotMcapError, RawBagMessage, TopicS
                      TruncatedBagWarning, read_messages, read_raw_messages, recover, summary)
 from .qos import parse_qos_profiles_yaml, qos_for_offers, qos_profiles_yaml, qos_to_dict
 from .schema import MessageDefinitionError, message_definition
-from .writer import BagExistsError, BagWriter, SplitBagWriter, TopicInfo, split_paths
+from .writer import BagExistsError, BagWriteError, BagWriter, SplitBagWriter, TopicInfo, split_paths
 
 __all__ = ['BagMessage', 'BagSummary', 'NotMcapError', 'RawBagMessage', 'TopicSummary',
            'TruncatedBagWarning', 'read_messages', 'read_raw_messages', 'recover', 'summary',
            'parse_qos_profiles_yaml', 'qos_for_offers', 'qos_profiles_yaml', 'qos_to_dict',
            'MessageDefinitionError', 'message_definition',
-           'BagExistsError', 'BagWriter', 'SplitBagWriter', 'TopicInfo', 'split_paths']
+           'BagExistsError', 'BagWriteError', 'BagWriter', 'SplitBagWriter', 'TopicInfo',
+           'split_paths']

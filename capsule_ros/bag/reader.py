@@ -21,13 +21,14 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC
 
 from .qos import parse_qos_profiles_yaml
 
 __all__ = ['NotMcapError', 'TruncatedBagWarning', 'BagMessage', 'RawBagMessage', 'TopicSummary',
            'BagSummary', 'read_messages', 'read_raw_messages', 'recover', 'summary', 'MCAP_MAGIC']
 
-MCAP_MAGIC = b'\x89MCAP0\r\n'
+MCAP_MAGIC = MCAP0_MAGIC   #: the first (and last) 8 bytes of an MCAP file
 
 
 class NotMcapError(ValueError):

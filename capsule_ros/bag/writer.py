@@ -14,6 +14,18 @@ by size or duration.  Channel ids are the same in every file of a run (topics
 are registered in the same order in each file).
 
 An existing file is never overwritten: :class:`BagExistsError` is raised.
+
+**Write errors** (a full disk, a file-size limit, an I/O error): the first one raises
+:class:`BagWriteError` (an ``OSError``) once, from whichever call met it (``write``, ``flush``,
+``close``, or the constructor).  The file is cut back to the end of the last record written in
+full, so every message counted in :attr:`BagWriter.message_count` is in the file and readable;
+the messages of the chunk that failed and every later ``write`` are counted in
+:attr:`BagWriter.lost` and dropped without another exception.  :meth:`BagWriter.close` then
+ends the file as well as the space allows (a ``capsule_ros`` metadata record naming the error
+and the loss, ``DataEnd`` and a footer without summary section: a complete MCAP that rosbags
+reads), else leaves the readable prefix (:func:`capsule_ros.bag.recover` completes it).  A
+process needs ``SIGXFSZ`` ignored (Python does that at start-up) to get ``EFBIG`` instead of
+being killed by a file-size limit.
 """
 from __future__ import annotations
 
@@ -24,13 +36,15 @@ from pathlib import Path
 from typing import Callable, Mapping
 
 import yaml
-from mcap.writer import CompressionType, Writer
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer, Metadata
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from .qos import parse_qos_profiles_yaml
 from .schema import message_definition
 
-__all__ = ['BagExistsError', 'TopicInfo', 'BagWriter', 'SplitBagWriter', 'split_paths',
-           'LIBRARY']
+__all__ = ['BagExistsError', 'BagWriteError', 'TopicInfo', 'BagWriter', 'SplitBagWriter',
+           'split_paths', 'LIBRARY']
 
 try:
     from importlib.metadata import version as _version
@@ -46,6 +60,22 @@ class BagExistsError(FileExistsError):
     """The output file exists; it is left untouched."""
 
 
+class BagWriteError(OSError):
+    """Writing the file failed (disk full, file-size limit, I/O error); raised once per writer.
+
+    ``errno``/``strerror`` are the operating system's; ``path`` the file; ``written`` the
+    messages in the file (readable) and ``lost`` those given to the writer that are not, when
+    the error happened (later writes add to :attr:`BagWriter.lost`)."""
+
+    def __init__(self, path: Path, cause: OSError, written: int = 0, lost: int = 0):
+        self.path, self.cause, self.written, self.lost = Path(path), cause, written, lost
+        super().__init__(cause.errno, f'{path}: {cause.strerror or cause}: the file keeps the '
+                         f'{written} messages written so far, {lost} could not be written')
+
+    def __str__(self) -> str:
+        return self.strerror
+
+
 @dataclass(frozen=True)
 class TopicInfo:
     """What a channel records about a topic."""
@@ -57,8 +87,20 @@ class TopicInfo:
     serialization_format: str = 'cdr'
 
 
+class _SinkError(Exception):
+    """A write of the sink failed (carries the OSError); never leaves this module."""
+
+    def __init__(self, cause: OSError):
+        super().__init__(cause)
+        self.cause = cause
+
+
 class _DirectSink:
-    """Write-only file object with no user-space buffer; counts bytes written."""
+    """Write-only file object with no user-space buffer; counts bytes written.
+
+    The mcap writer hands it whole records (a chunk is one write), so the position before a
+    write is a record boundary: a write that fails is cut back to it (``ftruncate``), and the
+    sink refuses every later write.  ``on_write`` is called after each non-empty write."""
 
     def __init__(self, path: Path, on_write: Callable[[], None]):
         try:
@@ -67,16 +109,47 @@ class _DirectSink:
             raise BagExistsError(f'{path} exists; refusing to overwrite it') from None
         self._pos = 0
         self._on_write = on_write
+        self.error: OSError | None = None
 
     def write(self, data) -> int:
+        if self.error is not None:
+            raise _SinkError(self.error)
         view = memoryview(data)
         total = len(view)
-        while view:
-            done = os.write(self._fd, view)
-            view = view[done:]
+        try:
+            while view:
+                done = os.write(self._fd, view)
+                view = view[done:]
+        except OSError as exc:
+            self.error = exc
+            self.cut(self._pos)
+            raise _SinkError(exc) from None
         self._pos += total
-        self._on_write()
+        if total:
+            self._on_write()
         return total
+
+    def write_raw(self, data: bytes) -> bool:
+        """Append ``data`` after a failure (the closing records); False (and cut back) if it fails."""
+        start = self._pos
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._fd, view):]
+        except OSError:
+            self.cut(start)
+            return False
+        self._pos = start + len(data)
+        return True
+
+    def cut(self, size: int) -> None:
+        """Truncate the file to ``size`` bytes (the end of the last whole record)."""
+        try:
+            os.ftruncate(self._fd, size)
+            os.lseek(self._fd, size, os.SEEK_SET)
+        except OSError:
+            pass   # then a reader stops at the partial record: still a readable prefix
+        self._pos = size
 
     def tell(self) -> int:
         return self._pos
@@ -84,14 +157,19 @@ class _DirectSink:
     def flush(self) -> None:
         pass
 
-    def close(self, fsync: bool = True) -> None:
+    def close(self, fsync: bool = True) -> OSError | None:
+        """Close the file; returns the error of fsync, if any (the data may not be on disk)."""
+        error = None
         if self._fd >= 0:
             try:
                 if fsync:
                     os.fsync(self._fd)
+            except OSError as exc:
+                error = exc
             finally:
                 os.close(self._fd)
                 self._fd = -1
+        return error
 
 
 class BagWriter:
@@ -111,22 +189,47 @@ class BagWriter:
             raise ValueError(f'compression {compression!r} is not zstd, lz4 or none')
         self._added = 0  # bytes of message records given to the mcap writer
         self._added_at_last_write = 0
+        self._counts: list[int] = [0]  # index = channel id: messages in the file or chunk
+        self._pending: dict[int, int] = {}  # messages given since the last write reached the file
+        self.lost = 0  #: messages given to write() that are not in the file (after a write error)
+        self.error: BagWriteError | None = None  #: the write error, once one happened
+        self._data_end: int | None = None  # file size before the closing records
         self._sink = _DirectSink(self.path, self._mark_written)
         # enable_data_crcs: the DataEnd record holds the CRC of the whole data section, so a
         # reader notices damage the chunk CRCs do not cover (a record's opcode or length)
         self._mcap = Writer(self._sink, chunk_size=int(chunk_size), compression=comp,
                             enable_data_crcs=True)
-        self._mcap.start(profile='ros2', library=library)
         self._schemas: dict[str, int] = {}
         self._topics: list[TopicInfo] = []
         self._channel_of: dict[str, int] = {}
-        self._counts: list[int] = [0]  # index = channel id
         self.start_ns: int | None = None
         self.end_ns = 0
         self.closed = False
+        try:
+            self._mcap.start(profile='ros2', library=library)
+        except _SinkError as exc:   # not even the header fits: no file worth keeping
+            self.closed = True
+            self._sink.close(fsync=False)
+            try:
+                self.path.unlink()     # created by this call (O_EXCL), holding nothing
+            except OSError:
+                pass
+            raise BagWriteError(self.path, exc.cause) from None
 
     def _mark_written(self) -> None:
+        """A record reached the file: the messages given before it are in it (a chunk)."""
         self._added_at_last_write = self._added
+        self._pending.clear()
+
+    def _failed(self, exc: _SinkError) -> BagWriteError:
+        """Book the loss of the chunk that failed; the error to raise (once)."""
+        for channel_id, n in self._pending.items():
+            self._counts[channel_id] -= n
+        lost = sum(self._pending.values())
+        self._pending.clear()
+        self.lost += lost
+        self.error = BagWriteError(self.path, exc.cause, self.message_count, self.lost)
+        return self.error
 
     # -- topics ----------------------------------------------------------------------------
     def add_topic(self, info: TopicInfo) -> int:
@@ -146,14 +249,21 @@ class BagWriter:
         """Like :meth:`add_topic` with the schema given (used when one is already known)."""
         if info.name in self._channel_of:
             return self._channel_of[info.name]
-        schema_id = self._schemas.get(info.type)
-        if schema_id is None:
-            schema_id = self._mcap.register_schema(info.type, encoding, data)
-            self._schemas[info.type] = schema_id
-        metadata = {'offered_qos_profiles': info.offered_qos_profiles,
-                    'topic_type_hash': info.type_hash}
-        channel_id = self._mcap.register_channel(info.name, info.serialization_format,
-                                                 schema_id, metadata)
+        if self.error is not None:   # nothing reaches the file now: the ids mcap would give
+            schema_id = self._schemas.setdefault(info.type, len(self._schemas) + 1)
+            channel_id = len(self._topics) + 1
+        else:
+            try:   # registering can close a full chunk: a write
+                schema_id = self._schemas.get(info.type)
+                if schema_id is None:
+                    schema_id = self._mcap.register_schema(info.type, encoding, data)
+                    self._schemas[info.type] = schema_id
+                metadata = {'offered_qos_profiles': info.offered_qos_profiles,
+                            'topic_type_hash': info.type_hash}
+                channel_id = self._mcap.register_channel(info.name, info.serialization_format,
+                                                         schema_id, metadata)
+            except _SinkError as exc:
+                raise self._failed(exc) from None
         self._channel_of[info.name] = channel_id
         self._topics.append(info)
         self._counts.append(0)
@@ -169,23 +279,43 @@ class BagWriter:
     # -- messages --------------------------------------------------------------------------
     def write(self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None,
               sequence: int = 0) -> None:
-        """Add one serialized message (``data`` as received, CDR) to the current chunk."""
-        self._mcap.add_message(channel_id, log_time, data,
-                               log_time if publish_time is None else publish_time,
-                               sequence & 0xFFFFFFFF)
-        self._counts[channel_id] += 1
+        """Add one serialized message (``data`` as received, CDR) to the current chunk.
+
+        Raises :class:`BagWriteError` once, when the file cannot take the chunk; after that the
+        message is only counted in :attr:`lost`."""
+        if self.error is not None:
+            self.lost += 1
+            return
+        if self.closed:
+            raise ValueError(f'{self.path} is closed')
+        self._counts[channel_id] += 1       # before add_message: the chunk it closes holds it
+        self._pending[channel_id] = self._pending.get(channel_id, 0) + 1
         self._added += len(data) + MESSAGE_RECORD_OVERHEAD
         if self.start_ns is None:
             self.start_ns = log_time
         if log_time > self.end_ns:
             self.end_ns = log_time
+        try:
+            self._mcap.add_message(channel_id, log_time, data,
+                                   log_time if publish_time is None else publish_time,
+                                   sequence & 0xFFFFFFFF)
+        except _SinkError as exc:
+            raise self._failed(exc) from None
 
     def flush(self) -> None:
-        """Close the chunk in progress (if it has messages) and hand it to the OS."""
-        self._mcap.flush()
+        """Close the chunk in progress (if it has messages) and hand it to the OS.
+
+        Raises :class:`BagWriteError` once, as :meth:`write`; a no-op after a write error."""
+        if self.error is not None or self.closed:
+            return
+        try:
+            self._mcap.flush()
+        except _SinkError as exc:
+            raise self._failed(exc) from None
 
     @property
     def message_count(self) -> int:
+        """Messages written (in the file, or in the chunk in progress until a write error)."""
         return sum(self._counts)
 
     def counts(self) -> dict[str, int]:
@@ -241,13 +371,43 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        try:
-            self._mcap.flush()
-            self._mcap.add_metadata('rosbag2', {
-                'serialized_metadata': self.rosbag2_metadata(custom_data)})
-            self._mcap.finish()
-        finally:
-            self._sink.close(fsync)
+        first: BagWriteError | None = None
+        if self.error is None:
+            try:
+                self._mcap.flush()
+                self._mcap.add_metadata('rosbag2', {
+                    'serialized_metadata': self.rosbag2_metadata(custom_data)})
+                self._data_end = self._sink.tell()
+                self._mcap.finish()
+            except _SinkError as exc:
+                first = self._failed(exc)
+        if self.error is not None:
+            self._end_after_error()
+        sync_error = self._sink.close(fsync)
+        if first is None and sync_error is not None and self.error is None:
+            first = self.error = BagWriteError(self.path, sync_error, self.message_count, 0)
+        if first is not None:
+            raise first
+
+    def _end_after_error(self) -> None:
+        """After a write error: a metadata record saying so, DataEnd and a footer without a
+        summary (a complete file), if the space allows; else the readable prefix stays."""
+        sink = self._sink
+        if self._data_end is not None and sink.tell() > self._data_end:
+            sink.cut(self._data_end)    # a partial summary: drop it, end the data section here
+        end = sink.tell()
+        note = RecordBuilder()
+        Metadata(name='capsule_ros', metadata={
+            'write_error': str(self.error), 'messages_written': str(self.message_count),
+            'messages_lost': str(self.lost)}).write(note)
+        closing = RecordBuilder()
+        DataEnd(0).write(closing)            # 0: no data-section CRC (the cut changed the data)
+        Footer(0, 0, 0).write(closing)
+        tail = closing.end() + MCAP0_MAGIC
+        if not sink.write_raw(note.end() + tail):
+            sink.write_raw(tail)
+        if sink.tell() == end:               # not even the footer fits
+            sink.cut(end)
 
 
 def _qos_or_none(text: str) -> list:
@@ -284,6 +444,9 @@ class SplitBagWriter:
     message whose log time is that much after the file's first message starts a
     new file.  Without splitting the file is exactly ``output``.
     ``on_split(closed_path, new_path)`` is called after each roll-over.
+
+    A write error (:class:`BagWriteError`) is raised once for the whole run, as by
+    :class:`BagWriter`; from then on no file is opened or written, and :attr:`lost` counts.
     """
 
     def __init__(self, output: str | os.PathLike, *, max_bytes: int = 0, max_duration_ns: int = 0,
@@ -301,6 +464,9 @@ class SplitBagWriter:
         self._topics: list[TopicInfo] = []
         self._index = 0
         self.paths: list[Path] = []
+        self._writers: list[BagWriter] = []
+        self.error: BagWriteError | None = None  #: the write error of the run, once one happened
+        self._lost = 0
         if self._split_mode:
             existing = split_paths(self.output)
             if existing:
@@ -321,10 +487,21 @@ class SplitBagWriter:
 
     def _open(self, path: Path) -> BagWriter:
         writer = BagWriter(path, chunk_size=self._chunk_size, compression=self._compression)
+        self._writers.append(writer)
+        self.paths.append(path)
         for info in self._topics:
             writer.add_topic(info)
-        self.paths.append(path)
         return writer
+
+    @property
+    def message_count(self) -> int:
+        """Messages written in all the files of the run (readable after a write error)."""
+        return sum(w.message_count for w in self._writers)
+
+    @property
+    def lost(self) -> int:
+        """Messages given to :meth:`write` that no file holds (after a write error)."""
+        return self._lost + sum(w.lost for w in self._writers)
 
     @property
     def split_mode(self) -> bool:
@@ -356,42 +533,73 @@ class SplitBagWriter:
         existing = self._writer.channel_id(info.name)
         if existing is not None:
             return existing
-        channel_id = self._writer.add_topic(info)
         self._topics.append(info)
-        return channel_id
+        try:
+            return self._writer.add_topic(info)
+        except BagWriteError as exc:
+            raise self._failed(exc) from None
+
+    def _failed(self, exc: BagWriteError) -> BagWriteError:
+        self.error = exc
+        return exc
 
     def write(self, channel_id: int, log_time: int, data: bytes, publish_time: int | None = None,
               sequence: int = 0) -> None:
+        if self.error is not None:
+            self._lost += 1
+            return
         w = self._writer
-        if (self.max_duration_ns and w.start_ns is not None
-                and log_time - w.start_ns >= self.max_duration_ns):
-            self.split()
-            w = self._writer
-        w.write(channel_id, log_time, data, publish_time, sequence)
-        if self.max_bytes and w.size_estimate >= self.max_bytes:
-            self.split()
+        try:
+            if (self.max_duration_ns and w.start_ns is not None
+                    and log_time - w.start_ns >= self.max_duration_ns):
+                self.split()
+                w = self._writer
+            w.write(channel_id, log_time, data, publish_time, sequence)
+            if self.max_bytes and w.size_estimate >= self.max_bytes:
+                self.split()
+        except BagWriteError as exc:
+            if self.error is not exc:
+                raise self._failed(exc) from None
+            raise
 
     def flush(self) -> None:
-        self._writer.flush()
+        if self.error is None:
+            try:
+                self._writer.flush()
+            except BagWriteError as exc:
+                raise self._failed(exc) from None
 
     def split(self) -> Path:
-        """Close the current file and go on in the next one; returns the new path."""
+        """Close the current file and go on in the next one; returns the new path.
+
+        After a write error nothing is opened: the path of the last file is returned."""
         if not self._split_mode:
             raise ValueError('splitting is off (output is one file)')
+        if self.error is not None:
+            return self._writer.path
         old = self._writer
-        old.close(self._custom_data() if self._custom_data else None, fsync=False)
-        while True:
-            path = self._next_path()
-            try:
-                self._writer = self._open(path)
-                break
-            except BagExistsError:
-                continue  # a stray file appeared: never overwrite, take the next number
+        try:
+            old.close(self._custom_data() if self._custom_data else None, fsync=False)
+            while True:
+                path = self._next_path()
+                try:
+                    self._writer = self._open(path)
+                    break
+                except BagExistsError:
+                    continue  # a stray file appeared: never overwrite, take the next number
+        except BagWriteError as exc:
+            raise self._failed(exc) from None
         if self._on_split:
             self._on_split(old.path, self._writer.path)
         return self._writer.path
 
     def close(self) -> None:
+        """Close the current file; raises :class:`BagWriteError` if its closing met the run's
+        first write error."""
         if not self.closed:
             self.closed = True
-            self._writer.close(self._custom_data() if self._custom_data else None)
+            try:
+                self._writer.close(self._custom_data() if self._custom_data else None)
+            except BagWriteError as exc:
+                if self.error is None:
+                    raise self._failed(exc) from None
