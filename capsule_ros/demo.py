@@ -29,18 +29,25 @@ __all__ = ['add_arguments', 'run', 'main']
 AFTER_CROSSING = 1.0
 
 
+#: the shortest wall-clock limit accepted [s]: starting the four nodes alone takes about that
+MIN_TIMEOUT = 5.0
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from .cli.options import positive
+    from .cli.options import DOMAIN_IDS, domain_id, within
+    from .launch_args import SIMULATOR_RANGES
     p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: the installed '
                    'config/two_folds.yaml, the Fig. 6 set-up)')
     p.add_argument('--out', metavar='DIR', default='out', help='where the recording, the plot and the '
                    'animation go (default: out/)')
-    p.add_argument('--time-limit', type=positive, default=60.0, metavar='S',
+    p.add_argument('--time-limit', type=within(0.0, SIMULATOR_RANGES['end_time'][1], lo_open=True),
+                   default=60.0, metavar='S',
                    help='simulation time after which the run ends even if a fold is not crossed (default 60)')
-    p.add_argument('--timeout', type=positive, default=600.0, metavar='S',
-                   help='wall-clock limit of the run [s] (default 600)')
+    p.add_argument('--timeout', type=within(MIN_TIMEOUT, 1e9), default=600.0, metavar='S',
+                   help=f'wall-clock limit of the run [s], at least {MIN_TIMEOUT:g} (default 600)')
     p.add_argument('--no-animation', action='store_true', help='skip the animation (the plot is still made)')
-    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+    p.add_argument('--domain-id', type=domain_id,
+                   help=f'ROS_DOMAIN_ID, {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]} (default: $ROS_DOMAIN_ID, else a free one)')
 
 
 class _Watcher:
@@ -105,23 +112,38 @@ def _clear_of(params: Any) -> list[float]:
 
 def run(args: argparse.Namespace) -> int:
     """Start the four nodes, stop once both folds are behind the capsule, analyse; exit code."""
-    from .config import default_config_path, load_capsule_params
+    from .cli.options import domain_from_env
+    from .config import default_config_path
     from .launch_args import write_overrides
+    from .launcher import check_start_values
+    from .model.params import ParameterError
     from .processes import NodeProcess, child_env, node_command, pick_domain_id
     from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
-    config = Path(args.config).resolve() if args.config else default_config_path().with_name('two_folds.yaml')
-    if not config.is_file():
-        print(f'capsule-ros demo: parameters file {config} does not exist', file=sys.stderr)
+    try:   # everything is checked before anything starts
+        config = (Path(args.config).resolve() if args.config
+                  else default_config_path().with_name('two_folds.yaml'))
+        if not config.is_file():
+            raise ParameterError(f'parameters file {config} does not exist')
+        params = check_start_values(config, {}, {'amplitude': 0.0})
+        domain = args.domain_id if args.domain_id is not None else domain_from_env()
+        out = Path(args.out).resolve()
+        if out.exists() and not out.is_dir():
+            raise ValueError(f'--out {args.out} exists and is not a directory')
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f'--out {args.out}: cannot create it ({exc.strerror or exc})') from None
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise ValueError(f'--out {args.out} is not writable')
+    except (ParameterError, ValueError) as exc:
+        print(f'capsule-ros demo: error: {exc}', file=sys.stderr)
         return 2
-    params = load_capsule_params(config)
-    out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime('%Y%m%d-%H%M%S')
     bag = out / f'demo_{stamp}.mcap'
     logs = out / f'logs_demo_{stamp}'
-    domain = args.domain_id if args.domain_id is not None else (
-        int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
+    if domain is None:
+        domain = pick_domain_id()
     env = child_env(domain)
     overrides = write_overrides({
         SIMULATOR_NODE: {'real_time_factor': 0.0, 'wait_for_recorder': True,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,14 +21,24 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
-from .model.params import show
 from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
 __all__ = ['LaunchArgument', 'ARGUMENTS', 'node_overrides', 'recording', 'write_overrides', 'LaunchArgumentError']
 
 
 class LaunchArgumentError(ValueError):
-    """A launch argument whose text is not a value of its type."""
+    """A launch argument whose text is not a value of its type, or a value out of its range.
+
+    ``argument``: its name; ``text``: the text given; ``reason``: what is wrong with it."""
+
+    def __init__(self, message: str, argument: str = '', text: str = '', reason: str = ''):
+        super().__init__(message)
+        self.argument, self.text, self.reason = argument, text, reason
+
+
+def show(value: Any) -> str:
+    """A short ``repr`` for a message (a hostile text stays one short line)."""
+    return reprlib.repr(value)
 
 
 def _bool(text: str) -> bool:
@@ -80,28 +91,66 @@ class LaunchArgument:
     parameter: str | None = None     #: parameter name (default: ``name``)
     parse: Callable[[str], Any] = _float
     default: str = ''                #: '' = not set (the params file's value stands)
+    #: the value's range check (raises ValueError naming the problem), None: any parsed value
+    check: Callable[[Any], Any] | None = None
 
     @property
     def target(self) -> str:
         return self.parameter or self.name
 
 
+def _coil(name: str) -> Callable[[Any], Any]:
+    """The coil driver's own check of ``name`` (:func:`capsule_ros.sim.wave.check_value`)."""
+    def check(value: Any) -> Any:
+        from .sim.wave import check_value
+        return check_value(name, value)
+    return check
+
+
+def _within(lo: float, hi: float, lo_open: bool = False) -> Callable[[Any], Any]:
+    """A range check: ``lo <= value <= hi`` (``lo < value`` when ``lo_open``)."""
+    def check(value: Any) -> Any:
+        if value < lo or (lo_open and value == lo) or value > hi:
+            raise ValueError(f'out of range {"(" if lo_open else "["}{lo:g}, {hi:g}]')
+        return value
+    return check
+
+
+#: the simulator's declared ranges of its launch-argument settings (nodes/simulator.py
+#: declares the same: publish_rate (0, 1e5] Hz, real_time_factor [0, 1e6], end_time [0, 1e9] s,
+#: initial_position [-10, 10] m)
+SIMULATOR_RANGES = {'publish_rate': (0.0, 1e5, True), 'real_time_factor': (0.0, 1e6, False),
+                    'end_time': (0.0, 1e9, False), 'initial_position': (-10.0, 10.0, False)}
+
+
+def _sim(name: str) -> Callable[[Any], Any]:
+    return _within(*SIMULATOR_RANGES[name])
+
+
+def _contact_model(value: str) -> str:
+    if value not in ('G', 'T'):
+        raise ValueError('must be "G" or "T"')
+    return value
+
+
 ARGUMENTS: tuple[LaunchArgument, ...] = (
     LaunchArgument('params_file', 'ROS 2 parameters file of all nodes (default: the installed '
                    'config/default.yaml)', None, parse=str),
-    LaunchArgument('amplitude', 'coil driver P_d [N]', COIL_DRIVER_NODE),
-    LaunchArgument('frequency', 'coil driver 1/T [Hz]', COIL_DRIVER_NODE),
-    LaunchArgument('duty_cycle', 'coil driver duty cycle D', COIL_DRIVER_NODE),
+    LaunchArgument('amplitude', 'coil driver P_d [N]', COIL_DRIVER_NODE, check=_coil('amplitude')),
+    LaunchArgument('frequency', 'coil driver 1/T [Hz]', COIL_DRIVER_NODE, check=_coil('frequency')),
+    LaunchArgument('duty_cycle', 'coil driver duty cycle D', COIL_DRIVER_NODE,
+                   check=_coil('duty_cycle')),
     LaunchArgument('enabled', 'coil driver on (false: F_e held at 0)', COIL_DRIVER_NODE, parse=_bool),
     LaunchArgument('real_time_factor', 'simulator real_time_factor (0 = as fast as possible)',
-                   SIMULATOR_NODE),
+                   SIMULATOR_NODE, check=_sim('real_time_factor')),
     LaunchArgument('publish_rate', 'simulator ticks per second of simulation time [Hz]',
-                   SIMULATOR_NODE),
+                   SIMULATOR_NODE, check=_sim('publish_rate')),
     LaunchArgument('end_time', 'simulator stops at this sim time [s], and the whole launch ends '
-                   '(0 = never)', SIMULATOR_NODE),
-    LaunchArgument('initial_position', 'x_c at t = 0 [m]', SIMULATOR_NODE),
+                   '(0 = never)', SIMULATOR_NODE, check=_sim('end_time')),
+    LaunchArgument('initial_position', 'x_c at t = 0 [m]', SIMULATOR_NODE,
+                   check=_sim('initial_position')),
     LaunchArgument('contact_model', '"G" (with pitch) or "T" (translation only)', SIMULATOR_NODE,
-                   parse=str),
+                   parse=str, check=_contact_model),
     LaunchArgument('coil_sync', 'simulator handshake with the coil driver (false: plain force '
                    'input)', SIMULATOR_NODE, parse=_bool),
     LaunchArgument('record', 'start capsule_recorder too (the simulator then waits for it)', None,
@@ -130,8 +179,12 @@ def node_overrides(values: Mapping[str, str]) -> dict[str, dict[str, Any]]:
         text = '' if text is None else str(text)
         try:
             value = arg.parse(text) if text.strip() else None
-        except ValueError as exc:
-            raise LaunchArgumentError(f'launch argument {name}:={show(text)}: {exc}') from None
+            if value is not None and arg.check is not None:
+                value = arg.check(value)
+        except ValueError as exc:   # ParameterError is one
+            reason = _first_line(exc)
+            raise LaunchArgumentError(f'launch argument {name}:={show(text)}: {reason}',
+                                      name, text, reason) from None
         if arg.node is not None and value is not None:
             out[arg.node][arg.target] = value
     if recording(values):

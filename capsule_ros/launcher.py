@@ -20,14 +20,14 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
-from .cli.options import finite, nonneg
+from .cli.options import DOMAIN_IDS, domain_from_env, domain_id, finite, nonneg
 from .launch_args import LaunchArgumentError, write_overrides
 from .processes import NodeProcess, child_env, node_command, pick_domain_id
-from .sim.contract import SIMULATOR_NODE
+from .sim.contract import COIL_DRIVER_NODE, SIMULATOR_NODE
 
-__all__ = ['add_arguments', 'run', 'main', 'summarize']
+__all__ = ['add_arguments', 'run', 'main', 'summarize', 'check_start_values']
 
 #: simulator parameters besides the physical ones (``--set`` accepts these too)
 SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
@@ -47,10 +47,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--publish-rate', type=finite, help='simulator publish_rate [Hz]')
     p.add_argument('--duration', type=nonneg, default=0.0,
                    help='stop after this much sim time [s] (0 = until Ctrl-C)')
-    p.add_argument('--record', metavar='FILE.mcap', help='record to this MCAP file (default: no recording)')
+    p.add_argument('--record', metavar='FILE.mcap', help='record to this MCAP file, in an existing directory '
+                   '(default: no recording)')
     p.add_argument('--topics', nargs='*', default=None, help='topics to record (default: all)')
     p.add_argument('--no-sync', action='store_true', help='simulator coil_sync false (plain force input)')
-    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+    p.add_argument('--domain-id', type=domain_id,
+                   help=f'ROS_DOMAIN_ID, {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]} (default: $ROS_DOMAIN_ID, else a free one)')
     p.add_argument('--log-dir', metavar='DIR', help='write each node\'s output to DIR/<node>.log '
                    '(default: the nodes print to this terminal)')
     p.add_argument('--summary', action='store_true', help='print a summary of the recording at the end')
@@ -58,16 +60,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='wall-clock limit [s]; 0 = none (stops everything, exit code 3)')
 
 
+#: launch argument -> the option of ``capsule-ros run`` that sets it
+_OPTION_OF = {'amplitude': '--amplitude', 'frequency': '--frequency', 'duty_cycle': '--duty-cycle',
+              'real_time_factor': '--real-time-factor', 'publish_rate': '--publish-rate',
+              'end_time': '--duration', 'output': '--record', 'topics': '--topics'}
+
+
 def _default_config() -> Path:
     from .config import default_config_path
     return default_config_path()
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    """The options as node-specific overrides: the launch file's mapping, plus ``--set``."""
-    from .config import parse_overrides
-    from .launch_args import node_overrides
-    from .model.params import FOLD_KEYS, PARAMETER_SPECS, ParameterError
+def _overrides(args: argparse.Namespace, config: Path) -> dict[str, dict[str, Any]]:
+    """The options as node-specific overrides, every value checked before anything starts.
+
+    The launch file's mapping (:func:`capsule_ros.launch_args.node_overrides`, with each
+    argument's range check), plus ``--set``: a physical parameter is checked with the file's
+    others by :func:`capsule_ros.config.load_capsule_params` (the model's ranges and
+    cross-checks), a simulator setting by its launch argument's check, or else by the type of
+    its value in the parameters file.  The coil driver's values (file and options) are checked
+    by the driver's own rule.  Raises ParameterError or LaunchArgumentError naming the value.
+    """
+    from .config import load_parameters_file, parse_overrides
+    from .launch_args import ARGUMENTS, node_overrides
+    from .model.params import FOLD_KEYS, PARAMETER_SPECS, ParameterError, show
+
     values = {'amplitude': args.amplitude, 'frequency': args.frequency, 'duty_cycle': args.duty_cycle,
               'real_time_factor': args.rtf, 'publish_rate': args.publish_rate,
               'end_time': args.duration or None, 'coil_sync': False if args.no_sync else None,
@@ -76,35 +93,113 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
               'topics': ','.join(args.topics) if args.record and args.topics else None}
     out = node_overrides({k: '' if v is None else str(v).lower() if isinstance(v, bool) else repr(v)
                           if isinstance(v, float) else str(v) for k, v in values.items()})
-    known = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS) | SIMULATOR_SETTINGS
+    physical = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
+    known = physical | SIMULATOR_SETTINGS
     sim = out.setdefault(SIMULATOR_NODE, {})
+    in_file = load_parameters_file(config, SIMULATOR_NODE)
+    by_target = {a.target: a for a in ARGUMENTS if a.node == SIMULATOR_NODE}
     for name, value in parse_overrides(args.set).items():
         if name not in known:
-            raise ParameterError(f'--set {name}: not a simulator parameter (known: {", ".join(sorted(known))})')
-        sim[name] = [float(v) for v in value] if isinstance(value, list) else (
-            float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
+            raise ParameterError(f'--set {show(name)}: not a simulator parameter (known: '
+                                 f'{", ".join(sorted(known))})')
+        if name in physical:
+            sim[name] = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                         for v in value] if isinstance(value, list) else (
+                float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
+            continue
+        sim[name] = _setting(name, value, in_file.get(name), by_target.get(name))
+    check_start_values(config, {k: v for k, v in sim.items() if k in physical},
+                       out.get(COIL_DRIVER_NODE, {}))
     return out
+
+
+def check_start_values(config: Path, physical: Mapping[str, Any], coil: Mapping[str, Any]) -> Any:
+    """Check what the simulator and the coil driver will start with, before they start: the
+    model parameters of ``config`` with ``physical`` overrides (the model's ranges and
+    cross-checks) and the driver's amplitude, frequency and duty cycle (the file's with ``coil``,
+    by the driver's own rule).  Returns the CapsuleParams; raises ParameterError naming the value."""
+    from .config import load_capsule_params, load_parameters_file
+    from .sim.wave import check_value
+
+    params = load_capsule_params(config, dict(physical))
+    values = {**load_parameters_file(config, COIL_DRIVER_NODE), **coil}
+    for name in ('amplitude', 'frequency', 'duty_cycle'):
+        if name in values:
+            check_value(name, values[name])
+    return params
+
+
+def _setting(name: str, value: Any, in_file: Any, arg) -> Any:
+    """A ``--set`` simulator setting: its launch argument's check, else the type of the file's value."""
+    from .model.params import ParameterError, show
+
+    if arg is not None:
+        try:
+            parsed = arg.parse(str(value).lower() if isinstance(value, bool) else str(value))
+            return arg.check(parsed) if arg.check is not None else parsed
+        except ValueError as exc:
+            raise ParameterError(f'--set {name}={show(value)}: {str(exc).splitlines()[0]}') from None
+    kind = type(in_file) if in_file is not None else None
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is not None and type(value) is not kind:
+        what = {int: 'an integer', float: 'a number', bool: 'true or false', str: 'a string'}
+        raise ParameterError(f'--set {name}={show(value)}: must be {what.get(kind, kind.__name__)}, '
+                             f'as in the parameters file ({name}: {in_file!r})')
+    if kind is int and value < 0:
+        raise ParameterError(f'--set {name}={value}: must be >= 0')
+    return value
+
+
+def _physical_items(items: Sequence[str]) -> list[str]:
+    """The ``--set NAME=VALUE`` items of physical parameters (the analysis takes only those)."""
+    from .model.params import FOLD_KEYS, PARAMETER_SPECS
+    physical = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
+    return [item for item in items if item.partition('=')[0].strip() in physical]
+
+
+def _record_path(text: str) -> Path:
+    """The recording's path: a new file in an existing, writable directory (ValueError if not)."""
+    path = Path(text).expanduser().resolve()
+    if path.is_dir():
+        raise ValueError(f'--record {text}: is a directory; name the .mcap file')
+    if path.exists():
+        raise ValueError(f'--record {text}: exists; the recorder never overwrites a file')
+    if not path.parent.is_dir():
+        raise ValueError(f'--record {text}: the directory {path.parent} does not exist')
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        raise ValueError(f'--record {text}: the directory {path.parent} is not writable')
+    return path
 
 
 def run(args: argparse.Namespace) -> int:
     """Start the nodes; returns 0 on a clean run (2: bad options, 3: timeout, else a child's code)."""
     from .model.params import ParameterError
-    try:
+    try:   # everything is checked before anything starts
         config = Path(args.config).resolve() if args.config else _default_config()
         if not config.is_file():
             raise ParameterError(f'parameters file {config} does not exist')
-        overrides = _overrides(args)
-    except (ParameterError, LaunchArgumentError, FileNotFoundError) as exc:
-        print(f'capsule-ros run: {exc}', file=sys.stderr)
+        if args.record:
+            _record_path(args.record)
+        overrides = _overrides(args, config)
+        domain = args.domain_id if args.domain_id is not None else domain_from_env()
+        log_dir = Path(args.log_dir) if args.log_dir else None
+        if log_dir:
+            try:
+                log_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ValueError(f'--log-dir {args.log_dir}: {exc.strerror or exc}') from None
+    except LaunchArgumentError as exc:   # name the option given, not the launch argument
+        option = _OPTION_OF.get(exc.argument)
+        text = f'{option} {exc.text}: {exc.reason}' if option else str(exc)
+        print(f'capsule-ros run: error: {text}', file=sys.stderr)
         return 2
-    domain = args.domain_id if args.domain_id is not None else (
-        int(os.environ['ROS_DOMAIN_ID']) if os.environ.get('ROS_DOMAIN_ID', '').isdigit() else pick_domain_id())
+    except (ParameterError, FileNotFoundError, ValueError) as exc:
+        print(f'capsule-ros run: error: {exc}', file=sys.stderr)
+        return 2
+    if domain is None:
+        domain = pick_domain_id()
     env = child_env(domain)
-    log_dir = Path(args.log_dir) if args.log_dir else None
-    if log_dir:
-        log_dir.mkdir(parents=True, exist_ok=True)
-    if args.record:
-        Path(args.record).resolve().parent.mkdir(parents=True, exist_ok=True)
     print(f'[launcher] ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), params {config}',
           flush=True)
     override_file = str(write_overrides(overrides))
@@ -156,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
     print(f'[launcher] done in {wall:.1f} s wall, exit code {code}', flush=True)
     if args.summary and args.record and code == 0:
         try:
-            print(summarize(args.record, config, args.set))
+            print(summarize(args.record, config, _physical_items(args.set)))
         except Exception as exc:  # noqa: BLE001 - a summary problem must say why
             print(f'[launcher] cannot summarize {args.record}: {exc}', file=sys.stderr)
             return 1

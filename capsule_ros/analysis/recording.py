@@ -147,6 +147,8 @@ def recording_files(path: str | os.PathLike) -> list[Path]:
         raise ValueError(f'{p} is a directory with {len(found)} .mcap files that are not the '
                          'split files of one run; name the file')
     if p.exists():
+        if not p.is_file():   # a FIFO would block the reader forever, a device never ends
+            raise ValueError(f'{p} is not a regular file')
         return [p]
     split = split_paths(p)
     if split:
@@ -175,6 +177,8 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             raise FileNotFoundError(f'{p} does not exist')
         if p.is_dir():
             raise IsADirectoryError(f'{p} is a directory, not an MCAP file')
+        if not p.is_file():
+            raise ValueError(f'{p} is not a regular file')
     extra = {_norm(x) for x in extra_topics}
     st_t: list[int] = []
     st_log: list[int] = []
@@ -276,6 +280,16 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
         t, arr = t[r:], arr[r:]
     order = np.argsort(t, kind='stable')
     t, arr = t[order], arr[order]
+    # the simulator never publishes a non-finite value: such samples are a foreign or damaged file
+    needed = [names.index(k) for k in REQUIRED_STATE]
+    finite = np.all(np.isfinite(arr[:, needed]), axis=1) if arr.size else np.ones(0, dtype=bool)
+    if not finite.all():
+        if not finite.any():
+            raise AnalysisError(f'{where}: every {STATE_TOPIC} sample holds a non-finite value '
+                                f'(NaN or inf in {", ".join(REQUIRED_STATE)}): nothing to analyse')
+        notes.append(f'{int((~finite).sum())} of {finite.size} {STATE_TOPIC} samples hold a non-finite '
+                     'value (NaN or inf) and were left out')
+        t, arr = t[finite], arr[finite]
     coil_kept = [c for c in coil if since_log is None or c[0] > since_log]
     imp: dict[str, list[float]] = {}
     for log_ns, name, te in impacts:

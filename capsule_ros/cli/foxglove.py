@@ -32,6 +32,9 @@ def register(subparsers) -> None:
 
 def cmd_foxglove(args: argparse.Namespace) -> int:
     from ..live.foxglove_bridge import serve
+    from .options import domain_from_env
+
+    domain_from_env()   # an unusable $ROS_DOMAIN_ID is refused here, not by rcl's traceback
 
     return serve(host=args.host, port=args.port, topics=args.topics,
                  explicit_host=args.host is not None)

@@ -3,8 +3,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
-__all__ = ['finite', 'positive', 'nonneg', 'positive_int', 'within', 'check_workload']
+__all__ = ['finite', 'positive', 'nonneg', 'positive_int', 'within', 'check_workload', 'domain_id',
+           'domain_from_env', 'DOMAIN_IDS']
+
+#: the ROS_DOMAIN_ID values DDS can use: its discovery ports 7400 + 250 d + ... stay below
+#: 65536 up to 232 (Fast DDS refuses more: "Calculated port number is too high")
+DOMAIN_IDS = (0, 232)
 
 
 def finite(text: str) -> float:
@@ -45,14 +51,38 @@ def positive_int(text: str) -> int:
     return value
 
 
-def within(lo: float, hi: float):
-    """An argparse type: a finite float in [lo, hi]."""
+def domain_id(text: str) -> int:
+    """A ROS_DOMAIN_ID in DOMAIN_IDS."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if not DOMAIN_IDS[0] <= value <= DOMAIN_IDS[1]:
+        raise argparse.ArgumentTypeError(f'must be in {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]}, got {text!r}')
+    return value
+
+
+def domain_from_env() -> int | None:
+    """$ROS_DOMAIN_ID as a domain id, None when unset or empty; ValueError naming it if unusable."""
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return None
+    try:
+        return domain_id(text)
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f'ROS_DOMAIN_ID in the environment {exc}') from None
+
+
+def within(lo: float, hi: float, lo_open: bool = False):
+    """An argparse type: a finite float in [lo, hi] (in (lo, hi] with ``lo_open``)."""
+    bracket = '(' if lo_open else '['
+
     def check(text: str) -> float:
         value = finite(text)
-        if not lo <= value <= hi:
-            raise argparse.ArgumentTypeError(f'must be in [{lo:g}, {hi:g}], got {text!r}')
+        if not (lo < value if lo_open else lo <= value) or not value <= hi:
+            raise argparse.ArgumentTypeError(f'must be in {bracket}{lo:g}, {hi:g}], got {text!r}')
         return value
-    check.__name__ = f'number in [{lo:g}, {hi:g}]'
+    check.__name__ = f'number in {bracket}{lo:g}, {hi:g}]'
     return check
 
 
