@@ -369,3 +369,16 @@ def test_hostile_qos_text_in_a_channel_does_not_break_summary_or_recover(tmp_pat
         assert recover(cut, tmp_path / 'fixed.mcap') == 4
     with AnyReader([tmp_path / 'fixed.mcap']) as reader:
         assert sum(1 for _ in reader.messages()) == 4
+
+
+def test_non_finite_states_are_left_out_with_a_note_or_refused(tmp_path):
+    """The simulator never publishes NaN/inf: such samples (a foreign file) are not analysed."""
+    some = write_recording(tmp_path / 'some.mcap', n=40, state=lambda i: dict(
+        x_c=math.nan if i % 4 == 0 else 1e-3 * i, x_m=1e-3 * i, x_r=0.0, v_r=0.0,
+        F_x=-math.inf if i == 5 else 0.0))
+    rec = load_recording(some)
+    assert rec.t.size == 40 - 10 - 1 and np.all(np.isfinite(rec.state['x_c']))
+    assert any('11 of 40' in n and 'non-finite' in n for n in rec.notes), rec.notes
+    every = write_recording(tmp_path / 'every.mcap', n=10, state=lambda i: dict(x_c=math.inf))
+    with pytest.raises(AnalysisError, match='non-finite'):
+        load_recording(every)
