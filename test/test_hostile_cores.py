@@ -50,7 +50,9 @@ def one_line_naming(exc: BaseException, names) -> None:
     text = str(exc)
     assert '\n' not in text, text
     assert len(text) < 600, text
-    assert any(n in text or repr(n)[1:-1] in text for n in names), text
+    # the name itself, or its repr (a hostile name is shown escaped and, if long, cut short)
+    assert any(n in text or repr(n)[1:-1] in text or repr(n)[1:-1][:12] in text
+               for n in names), text
 
 
 def assert_valid(p: CapsuleParams) -> None:
