@@ -12,7 +12,6 @@ part of such a file into a complete one that other tools (rosbags, ``ros2 bag``)
 from __future__ import annotations
 
 import os
-import struct
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,13 +21,14 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC
 
 from .qos import parse_qos_profiles_yaml
 
 __all__ = ['NotMcapError', 'TruncatedBagWarning', 'BagMessage', 'RawBagMessage', 'TopicSummary',
            'BagSummary', 'read_messages', 'read_raw_messages', 'recover', 'summary', 'MCAP_MAGIC']
 
-MCAP_MAGIC = b'\x89MCAP0\r\n'
+MCAP_MAGIC = MCAP0_MAGIC   #: the first (and last) 8 bytes of an MCAP file
 
 
 class NotMcapError(ValueError):
@@ -101,14 +101,11 @@ def _check_magic(path: Path) -> None:
                            f'{MCAP_MAGIC!r})')
 
 
-# everything a cut or damaged file can make the record parser raise
-_READ_ERRORS = (McapError, struct.error, ValueError, EOFError, UnicodeDecodeError, IndexError,
-                KeyError, MemoryError)
-try:  # zstandard's error is not a ValueError
-    import zstandard as _zstd
-    _READ_ERRORS = _READ_ERRORS + (_zstd.ZstdError,)
-except ImportError:  # pragma: no cover
-    pass
+# Whatever the record parser raises on the bytes of a cut or damaged file means "unreadable
+# from here": McapError, struct.error, EOFError, UnicodeDecodeError, IndexError, KeyError,
+# MemoryError, OverflowError (a length field beyond an index), zstandard.ZstdError, lz4's
+# RuntimeError ... (found by test_bag_hostile.py).  The parser is handed untrusted bytes.
+_READ_ERRORS = (Exception,)
 
 
 class _Scan:
@@ -168,7 +165,8 @@ class _Scan:
     def warn_if_truncated(self, what: str) -> None:
         if self.stop_reason is not None:
             warnings.warn(f'{self.path}: {what}; {self.stop_reason}. The file was not closed '
-                          'properly (crash or kill?)', TruncatedBagWarning, stacklevel=3)
+                          'properly (crash, kill, full disk?) or is damaged', TruncatedBagWarning,
+                          stacklevel=3)
 
 
 def _normalize_topics(topics: Iterable[str] | str | None) -> set[str] | None:
@@ -215,6 +213,7 @@ def read_messages(path: str | os.PathLike,
     scan = _Scan(Path(path))
     wanted = _normalize_topics(topics)
     decoders: dict[int, Any] = {}
+    undecodable: dict[str, int] = {}
     count = 0
     for record in scan.records():
         if type(record) is not Message:
@@ -241,8 +240,16 @@ def read_messages(path: str | os.PathLike,
         elif decoder is False:
             continue
         topic, fn = decoder
+        try:
+            msg = fn(record.data)
+        except Exception as exc:   # bytes that are not a message of the schema (a foreign file)
+            if topic not in undecodable:
+                warnings.warn(f'{path}: a message on {topic} does not decode as its schema '
+                              f'({type(exc).__name__}); yielding its raw bytes', stacklevel=2)
+            undecodable[topic] = undecodable.get(topic, 0) + 1
+            msg = bytes(record.data)
         count += 1
-        yield BagMessage(topic, record.log_time, fn(record.data))
+        yield BagMessage(topic, record.log_time, msg)
     scan.warn_if_truncated(f'read {count} messages')
 
 
@@ -274,7 +281,7 @@ def summary(path: str | os.PathLike) -> BagSummary:
             meta = record.metadata
             try:
                 qos = parse_qos_profiles_yaml(meta.get('offered_qos_profiles', ''))
-            except (ValueError, yaml.YAMLError):
+            except ValueError:
                 qos = []
             topics[record.id] = TopicSummary(
                 topic=record.topic, type=schema.name if schema else '',
@@ -294,7 +301,7 @@ def summary(path: str | os.PathLike) -> BagSummary:
     if text:
         try:
             out.rosbag2 = yaml.safe_load(text)
-        except yaml.YAMLError:
+        except (yaml.YAMLError, RecursionError):
             out.rosbag2 = None
     out.chunk_count = scan.chunk_count
     return out
@@ -304,9 +311,10 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     """Copy the readable part of a crashed (unfinished) MCAP into a complete new file ``dst``.
 
     Schemas, channels (with their metadata) and messages are copied as they
-    are; the result has a summary, footer and rosbag2 metadata record, so tools
-    that need them (rosbags, ``ros2 bag``) can open it.  Returns the number of
-    messages copied; ``dst`` is never overwritten.
+    are (a channel's QoS text that is not QoS profiles is left out); the result has a
+    summary, footer and rosbag2 metadata record, so tools that need them (rosbags,
+    ``ros2 bag``) can open it.  Returns the number of messages copied; ``dst`` is
+    never overwritten.
     """
     from .writer import BagWriter, TopicInfo
 
@@ -320,11 +328,17 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike) -> int:
                 continue
             cid = channel_map.get(record.channel_id)
             if cid is None:
-                channel = scan.channels[record.channel_id]
+                channel = scan.channels.get(record.channel_id)
+                if channel is None:   # a message before its channel (a damaged file): unreadable
+                    continue
                 schema = scan.schemas.get(channel.schema_id)
+                qos = channel.metadata.get('offered_qos_profiles', '')
+                try:
+                    parse_qos_profiles_yaml(qos)
+                except ValueError:   # not QoS profiles (a foreign file): rosbags would refuse it
+                    qos = ''
                 cid = writer.add_topic_with_schema(
-                    TopicInfo(channel.topic, schema.name if schema else '',
-                              channel.metadata.get('offered_qos_profiles', ''),
+                    TopicInfo(channel.topic, schema.name if schema else '', qos,
                               channel.metadata.get('topic_type_hash', ''),
                               channel.message_encoding),
                     schema.encoding if schema else '', schema.data if schema else b'')

@@ -8,6 +8,7 @@ so one parameters file feeds the command line and the nodes alike.
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
@@ -21,6 +22,32 @@ class ParameterError(ValueError):
     """A parameter is missing, of the wrong type, out of range or inconsistent."""
 
 
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+_SHOW.maxlist = _SHOW.maxtuple = 6
+
+
+def show(value: Any) -> str:
+    """A short ``repr`` for a message: a hostile value (a huge list, a long string) stays one line."""
+    return _SHOW.repr(value)
+
+
+def number(name: str, value: Any) -> float:
+    """``value`` as a finite float, else :class:`ParameterError` naming ``name``.
+
+    Refuses bools and non-numbers, non-finite values and integers too large for a float
+    (``float(10**400)`` raises ``OverflowError``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f'{name} must be a number, got {show(value)}')
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ParameterError(f'{name} = {show(value)} is out of range (too large for a float)') from None
+    if not math.isfinite(value):
+        raise ParameterError(f'{name} must be finite, got {value!r}')
+    return value
+
+
 @dataclass(frozen=True)
 class Fold:
     """One circular/haustral fold, eq. (1): ``f = h cos(pi (x - x_b) / (2 w))``."""
@@ -30,10 +57,8 @@ class Fold:
     w: float    #: half-width [m]
 
     def __post_init__(self) -> None:
-        for name, value in (('folds.position', self.x_b), ('folds.height', self.h),
-                            ('folds.half_width', self.w)):
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ParameterError(f'{name} must be a finite number, got {value!r}')
+        for attr, name in (('x_b', 'folds.position'), ('h', 'folds.height'), ('w', 'folds.half_width')):
+            object.__setattr__(self, attr, number(name, getattr(self, attr)))
         if self.h < 0.0:
             raise ParameterError(f'folds.height must be >= 0, got {self.h!r}')
         if not 0.0 < self.w <= MAX_HALF_WIDTH:
@@ -56,11 +81,7 @@ class ParamSpec:
     doc: str
 
     def check(self, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f'{self.name} must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            raise ParameterError(f'{self.name} must be finite, got {value!r}')
+        value = number(self.name, value)
         if value < self.lo or (self.lo_open and value == self.lo) or value > self.hi:
             bracket = '(' if self.lo_open else '['
             raise ParameterError(
@@ -94,9 +115,34 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(ParamSpec(*row) for row in (
 ))
 #: the smallest normal load G the equilibrium of eq. (27) is solved for [N]
 MIN_LOAD = 1e-6
+#: the longest x_c span, summed over the folds, over which the resistance map solves eq. (27) [m]:
+#: a fold is under the capsule for 2 w + L + 2 R of travel, solved every 10 um (the default map
+#: step), so 2 m is 2e5 solves.  Table 1: 29 mm
+MAX_CONTACT_SPAN = 2.0
+#: the largest (contact span) x (L + 2 R) [m^2]: each solve integrates the capsule's length in
+#: 0.5 mm quadrature panels, so the map's cost grows with this product.  Table 1: 7.6e-4 m^2, 1.3 s;
+#: 0.05 m^2 is ~70 times that (a minute or two).  Measured: L = 1 m, R = 72 mm (1.4 m^2) did not
+#: map 400 nodes in 20 s
+MAX_CONTACT_AREA = 0.05
+#: the shortest time scale of eqs. (29)-(31) accepted [s] (:meth:`CapsuleParams.fastest_time_scale`):
+#: the explicit integrator needs ~0.3 / tau steps per simulated second (measured: 1e8 steps/s at
+#: tau = 3 ns, ~10 s of computing per simulated second).  Table 1 has tau = 1e-4 s.
+MIN_TIME_SCALE = 1e-6
+#: narrowest contact patch on flat tissue accepted [m] (its width across the capsule,
+#: 2 sqrt(2 R delta)): the surface quadrature of the contact model (0.5 mm panels) cannot resolve
+#: a narrower one and the equilibrium of eq. (27) stops converging.  Measured on Table 1 with E
+#: raised: a 47 um patch maps in 3.6 s, 32 um takes 66 s with 418 of 2974 nodes unconverged,
+#: 22 um does not finish.  Table 1: 1 mm; the paper's stiffest tissue (200 kPa): 0.8 mm
+MIN_CONTACT_WIDTH = 60e-6
+#: deepest flat-tissue penetration accepted, as a fraction of R: deeper, the tissue would reach
+#: above the capsule's axis, outside the contact model (as a fold higher than R).  Measured: 0.96 R
+#: maps in 0.5 s; 70 R leaves 1386 of 2974 nodes unconverged, 4.8e5 R does not finish in minutes
+MAX_PENETRATION = 1.0
 #: widest fold accepted [m] (intestinal folds are mm wide; the map spans the fold at 10 um steps)
 MAX_HALF_WIDTH = 0.05
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
+#: the most folds that fit in MAX_CONTACT_SPAN (each spans at least 2 R of the smallest capsule)
+MAX_FOLDS = int(MAX_CONTACT_SPAN / (2.0 * _SPEC_BY_NAME['capsule.radius'].lo))
 
 #: Table 1 fold (x_b = 12.66 mm, h = 1.67 mm, w = 1.665 mm).
 DEFAULT_FOLD = Fold(12.66e-3, 1.67e-3, 1.665e-3)
@@ -127,11 +173,12 @@ class CapsuleParams:
     def __post_init__(self) -> None:
         for spec in PARAMETER_SPECS:
             spec.check(getattr(self, spec.attr))
-        if not isinstance(self.folds, tuple):
-            object.__setattr__(self, 'folds', tuple(self.folds))
+        if not isinstance(self.folds, (tuple, list)):
+            raise ParameterError(f'folds must be a tuple of Fold objects, got {show(self.folds)}')
+        object.__setattr__(self, 'folds', tuple(self.folds))
         for f in self.folds:
             if not isinstance(f, Fold):
-                raise ParameterError(f'folds must hold Fold objects, got {f!r}')
+                raise ParameterError(f'folds must hold Fold objects, got {show(f)}')
         ordered = sorted(self.folds, key=lambda f: f.x_b)
         for a, b in zip(ordered, ordered[1:]):
             if b.x_b - b.w < a.x_b + a.w:
@@ -145,9 +192,62 @@ class CapsuleParams:
             if f.h > self.R:
                 raise ParameterError(f'folds.height = {f.h!r} m is higher than the capsule radius '
                                      f'R = {self.R!r} m: outside the contact model (eqs. 3-13)')
+        size = self.L + 2.0 * self.R
+        span = sum(2.0 * f.w + size for f in ordered if f.h > 0.0)
+        if span > MAX_CONTACT_SPAN or span * size > MAX_CONTACT_AREA:
+            raise ParameterError(
+                f'folds: {len(ordered)} folds under a capsule of capsule.length + 2 capsule.radius = '
+                f'{size:.3g} m make a contact span of {span:.3g} m: more than the resistance map '
+                f'computes in minutes (a span of at most {MAX_CONTACT_SPAN:g} m and span x '
+                f'(L + 2 R) of at most {MAX_CONTACT_AREA:g} m^2; eq. (27) is solved every 10 um of '
+                'the span, integrating L + 2 R in 0.5 mm panels)')
         if self.G < MIN_LOAD:
             raise ParameterError(f'the normal load G = {self.G!r} N (weight, or (m_m + m_c) g) is below '
                                  f'{MIN_LOAD} N: no equilibrium of eq. (27) to solve for')
+        self._check_load()
+        tau, what = self.fastest_time_scale()
+        if tau < MIN_TIME_SCALE:
+            raise ParameterError(
+                f'{what} = {tau:.3g} s is shorter than {MIN_TIME_SCALE:g} s: the integrator of eqs. '
+                '(29)-(31) would need more than ~3e5 steps per simulated second (softer springs, '
+                'lower damping or larger masses)')
+
+    def flat_load(self, delta: float) -> float:
+        """F_y on flat tissue at penetration ``delta`` and gamma = 0 [N] (:func:`flat_load`)."""
+        return flat_load(self.R, self.L, self.E, self.H, delta)
+
+    def _check_load(self) -> None:
+        light, heavy = load_range(self.R, self.L, self.E, self.H)
+        names = ('weight (or (m_m + m_c) gravity), tissue.young_modulus, tissue.thickness, '
+                 'capsule.radius, capsule.length')
+        if self.G < light:
+            raise ParameterError(
+                f'the normal load G = {self.G:.3g} N is too light for this tissue: the contact patch '
+                f'on flat tissue would be narrower than {MIN_CONTACT_WIDTH * 1e6:g} um (at least '
+                f'{light:.3g} N needed), below what the contact model resolves; check {names}')
+        if self.G > heavy:
+            raise ParameterError(
+                f'the normal load G = {self.G:.3g} N is too heavy for this tissue: the capsule would '
+                f'sink deeper than {MAX_PENETRATION:g} R into flat tissue (at most {heavy:.3g} N), '
+                f'outside the contact model; check {names}')
+
+    def fastest_time_scale(self) -> tuple[float, str]:
+        """The shortest time scale of the relative motion of eqs. (29)-(31) [s], and its name.
+
+        With the reduced mass ``m = m_m m_c / (m_m + m_c)``: the damping time ``m / c`` and
+        ``sqrt(m / (k + k1 + k2))`` (1 / the angular frequency with every spring engaged).
+        The explicit integrator's step is bounded by it, whatever the tolerance."""
+        m = self.m_m * self.m_c / (self.m_m + self.m_c)
+        stiff = self.k + self.k1 + self.k2
+        out = [(math.inf, '')]
+        if self.c > 0.0:
+            out.append((m / self.c, 'the damping time m / spring.damping (m = the reduced mass of '
+                        'capsule.inner_mass and capsule.shell_mass)'))
+        if stiff > 0.0:
+            out.append((math.sqrt(m / stiff), 'the spring time sqrt(m / (spring.stiffness + '
+                        'spring.front_stiffness + spring.rear_stiffness)) (m = the reduced mass of '
+                        'capsule.inner_mass and capsule.shell_mass)'))
+        return min(out)
 
     @property
     def G(self) -> float:
@@ -191,20 +291,43 @@ class CapsuleParams:
                 if isinstance(col, (int, float)) and not isinstance(col, bool):
                     col = [col]
                 if not isinstance(col, (list, tuple)):
-                    raise ParameterError(f'{key} must be a list of numbers, got {col!r}')
-                cols.append(list(col))
+                    raise ParameterError(f'{key} must be a list of numbers, got {show(col)}')
+                cols.append([number(key, v) for v in col])
             if len({len(c) for c in cols}) != 1:
                 raise ParameterError(
                     'folds.position, folds.height and folds.half_width must have the same '
                     f'length, got {[len(c) for c in cols]}')
-            for key, col in zip(FOLD_KEYS, cols):
-                for v in col:
-                    if isinstance(v, bool) or not isinstance(v, (int, float)):
-                        raise ParameterError(f'{key} must hold numbers, got {v!r}')
-            kwargs['folds'] = tuple(Fold(float(x), float(h), float(w)) for x, h, w in zip(*cols))
+            if len(cols[0]) > MAX_FOLDS:   # before building them: a hostile list can be huge
+                raise ParameterError(f'folds: {len(cols[0])} folds, more than the {MAX_FOLDS} that fit '
+                                     f'in the contact span of {MAX_CONTACT_SPAN:g} m')
+            kwargs['folds'] = tuple(Fold(x, h, w) for x, h, w in zip(*cols))
         elif strict:
             raise ParameterError('missing parameters folds.position/height/half_width')
         return cls(**kwargs)
+
+
+def flat_load(R: float, L: float, E: float, H: float, delta: float) -> float:
+    """F_y on flat tissue at penetration ``delta`` and gamma = 0 [N], in closed form.
+
+    Eqs. (4)-(6) with f = 0, ``sigma = E delta(x, z) / H``, integrated over the cylinder (length L)
+    and the two half-spheres (one sphere's footprint), for ``0 <= delta <= R``.  Used only to check
+    that a load makes a contact the model can compute (:func:`load_range`); the equilibrium itself
+    is solved numerically by :mod:`capsule_ros.model.equilibrium` (they agree to 1e-6).
+    """
+    d = min(max(delta, 0.0), R)
+    a2 = 2.0 * R * d - d * d                       # (half-width of the contact)^2
+    a = math.sqrt(a2)
+    cylinder = R * R * math.asin(min(a / R, 1.0)) - a * (R - d)
+    sphere = math.pi * a2 * (d - R) + 2.0 * math.pi / 3.0 * (R ** 3 - (R - d) ** 3)
+    return E / H * (L * cylinder + sphere)
+
+
+def load_range(R: float, L: float, E: float, H: float) -> tuple[float, float]:
+    """(lightest, heaviest) normal load G [N] whose flat-tissue contact the model computes: a patch
+    at least MIN_CONTACT_WIDTH wide, a penetration of at most MAX_PENETRATION R."""
+    half = 0.5 * MIN_CONTACT_WIDTH
+    return (flat_load(R, L, E, H, R - math.sqrt(R * R - half * half)),
+            flat_load(R, L, E, H, MAX_PENETRATION * R))
 
 
 def unknown_names(values: Mapping[str, Any], extra: set[str] | frozenset[str] = frozenset()) -> list[str]:
