@@ -55,7 +55,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from capsule_ros.bag import (BagExistsError, MessageDefinitionError, SplitBagWriter, TopicInfo,
+from capsule_ros.bag import (BagExistsError, BagWriteError, MessageDefinitionError, SplitBagWriter, TopicInfo,
                              qos_profiles_yaml)
 from capsule_ros.bag.qos import qos_for_offers
 from capsule_ros.nodes._common import run_node, side_node
@@ -368,7 +368,10 @@ class Recorder(Node):
                 return
             try:
                 writer.write(channel_id, info['received_timestamp'], data, info['source_timestamp'], seq)
-            except Exception as exc:  # disk full, ...: keep running, say it
+            except BagWriteError as exc:   # disk full, file-size limit: raised once, counted after
+                self._write_failed(exc)
+                return
+            except Exception as exc:  # noqa: BLE001 - any other: keep running, say it
                 self._write_errors += 1
                 if self._write_errors == 1 or self._write_errors % 1000 == 0:
                     self.get_logger().error(f'write failed ({self._write_errors} so far): {exc}')
@@ -523,12 +526,21 @@ class Recorder(Node):
         self.get_logger().info(f'closed {closed}, now writing {new}')
 
     # -- housekeeping ----------------------------------------------------------------------
+    def _write_failed(self, exc: Exception) -> None:
+        """The writer's first error (it raises once and counts every later message as lost)."""
+        self.get_logger().error(
+            f'cannot write {self._writer.path} any more ({exc}): the {self._writer.message_count} '
+            'messages written are readable; every later one is counted as a write error. '
+            'Free space or raise the limit and start a new recording.')
+
     def _flush(self) -> None:
         if not self._closed:
             try:
                 with self._lock:
                     self._writer.flush()
-            except Exception as exc:
+            except BagWriteError as exc:
+                self._write_failed(exc)
+            except Exception as exc:  # noqa: BLE001
                 self.get_logger().error(f'flush failed: {exc}')
             self._warn_losses()
 
@@ -575,11 +587,16 @@ class Recorder(Node):
         try:
             with self._lock:
                 self._writer.close()
+        except BagWriteError as exc:   # the file keeps its readable prefix
+            self._write_failed(exc)
         finally:
+            # the writer's own counts: every message counted as written is in the file
+            written = self._writer.message_count
+            errors = self._write_errors + self._writer.lost
             files = ', '.join(str(p) for p in self._writer.paths)
             print(f'[capsule_recorder] received {self._received} messages, wrote '
-                  f'{self._written} (dropped while paused {self._dropped_paused}, lost on their way '
-                  f'{self._lost} [{self._losses()}], write errors {self._write_errors}) on '
+                  f'{written} (dropped while paused {self._dropped_paused}, lost on their way '
+                  f'{self._lost} [{self._losses()}], write errors {errors}) on '
                   f'{len(self._topics)} topics '
                   f'to {files}', file=sys.stderr, flush=True)
 
