@@ -119,7 +119,7 @@ def _within(lo: float, hi: float, lo_open: bool = False) -> Callable[[Any], Any]
 #: the simulator's declared ranges of its launch-argument settings (nodes/simulator.py
 #: declares the same: publish_rate (0, 1e5] Hz, real_time_factor [0, 1e6], end_time [0, 1e9] s,
 #: initial_position [-10, 10] m)
-SIMULATOR_RANGES = {'publish_rate': (0.0, 1e5, True), 'real_time_factor': (0.0, 1e6, False),
+SIMULATOR_RANGES = {'publish_rate': (1.0, 1e5, False), 'real_time_factor': (0.0, 1e6, False),
                     'end_time': (0.0, 1e9, False), 'initial_position': (-10.0, 10.0, False)}
 
 

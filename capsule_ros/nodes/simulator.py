@@ -64,6 +64,10 @@ NODE_NAME = contract.SIMULATOR_NODE
 PHYSICAL = tuple(s.name for s in PARAMETER_SPECS) + FOLD_KEYS
 _SPECS = {s.name: s for s in PARAMETER_SPECS}
 MAX_RATE = 100_000.0
+#: slowest tick rate: a period must stay far inside the integer-nanosecond clock (1e-308 Hz overflowed)
+MIN_RATE = 1.0
+#: smallest non-zero real-time factor: the wall deadlines must stay representable (1e-308 overflowed)
+MIN_RTF = 1e-3
 #: a real-time tick later than this [s] re-anchors the schedule instead of catching up: after a
 #: shorter stall (a starved process, a handshake or recorder wait) the loop catches up, so the
 #: real-time factor over a run stays exact; a longer one (a suspended process) is given up
@@ -161,10 +165,10 @@ class Simulator(Node):
             self._phys[key] = list(declare(self, key, [float(v) for v in TABLE1.to_flat()[key]], fold_doc[key]))
         self.model = declare(self, 'contact_model', 'G', '"G" (Analytical-G, with pitch) or "T" (translation only)')
         self._x0 = declare(self, 'initial_position', 0.0, 'x_c at t = 0 (head-centre) [m]', lo=-10.0, hi=10.0)
-        self._rate = declare(self, 'publish_rate', 1000.0, 'ticks per second of simulation time [Hz]', lo=0.0,
-                             hi=MAX_RATE, extra='> 0')
+        self._rate = declare(self, 'publish_rate', 1000.0, 'ticks per second of simulation time [Hz]',
+                             lo=MIN_RATE, hi=MAX_RATE)
         self.rtf = declare(self, 'real_time_factor', 1.0, 'sim seconds per wall second; 0 = as fast as possible',
-                           lo=0.0, hi=1e6)
+                           lo=0.0, hi=1e6, extra=f'0 or >= {MIN_RTF}')
         self.sync = declare(self, 'coil_sync', True,
                             'handshake: never integrate past the latest coil/force stamp (false: plain force input)')
         self.depth = declare(self, 'history_depth', DEFAULT_DEPTH,
@@ -207,8 +211,13 @@ class Simulator(Node):
                         raise ParameterError(f'contact_model must be "G" or "T", got {p.value!r}')
                 elif p.name == 'publish_rate':
                     v = finite_float(p.value)
-                    if v is None or not 0.0 < v <= MAX_RATE:
-                        raise ParameterError(f'publish_rate must be in (0, {MAX_RATE:g}] Hz, got {p.value!r}')
+                    if v is None or not MIN_RATE <= v <= MAX_RATE:
+                        raise ParameterError(f'publish_rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, '
+                                             f'got {p.value!r}')
+                elif p.name == 'real_time_factor' and finite_float(p.value) is not None \
+                        and 0.0 < p.value < MIN_RTF:
+                    raise ParameterError(f'real_time_factor must be 0 (as fast as possible) or >= {MIN_RTF:g}, '
+                                         f'got {p.value!r}')
                 elif p.name in ('real_time_factor', 'end_time', 'initial_position'):
                     v = finite_float(p.value)
                     if v is None or (p.name != 'initial_position' and v < 0.0):
