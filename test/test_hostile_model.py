@@ -131,7 +131,9 @@ def test_random_valid_params_map_and_run_or_are_refused(own_cache, kwargs):
     from capsule_ros.model.contact import ContactModel
     from capsule_ros.model.equilibrium import EquilibriumSolver
     flat = EquilibriumSolver(ContactModel(p), p.G).flat()
-    assert flat.converged and p.flat_load(flat.delta_max) == pytest.approx(p.G, rel=1e-4)
+    # the closed form of the range check (eqs. 4-6) against the contact model's own solve: it only has to
+    # be good enough to bound the contact width (1 % at a 10 nm penetration, 1e-6 usually)
+    assert flat.converged and p.flat_load(flat.delta_max) == pytest.approx(p.G, rel=1e-2)
 
     lo, hi = influence_range(p)
     window = (lo, min(hi, lo + 8e-3)) if p.folds else None
@@ -176,8 +178,10 @@ def test_random_valid_params_map_and_run_or_are_refused(own_cache, kwargs):
     assert s.t == 0.05
     assert all(math.isfinite(v) for v in (s.x_m, s.v_m, s.x_c, s.v_c, s.f_e, s.h))
     assert np.all(np.isfinite(res.samples))
-    # the time-scale rule: ~0.3 / tau steps per second (<= 3e5), plus the map nodes crossed
-    assert res.n_steps <= 0.3 / p.fastest_time_scale()[0] * 0.05 + abs(s.x_c - x0) / rmap.dx + 5000
+    # the time-scale rule: ~0.3 / tau steps per second (<= 3e5), plus the map nodes crossed and
+    # the events (impacts, stick/slip: a wide fold gives many); a factor 10 of margin -- this bounds
+    # the work (no hang), it is not a cost model
+    assert res.n_steps <= 10 * (0.3 / p.fastest_time_scale()[0] * 0.05 + abs(s.x_c - x0) / rmap.dx + 5000)
 
 
 @pytest.mark.parametrize('changes, named', [

@@ -5,6 +5,8 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 from capsule_ros import paths
 from capsule_ros.config import default_config_path
 
@@ -48,5 +50,10 @@ def test_default_config_comes_from_the_share_directory_else_the_source_tree(monk
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path))
     assert default_config_path() == tmp_path / 'share' / 'capsule_ros' / 'config' / 'default.yaml'
     monkeypatch.setattr('capsule_ros.config.share_file', lambda *a: None)   # nothing installed
-    src = Path(__file__).resolve().parent.parent / 'config' / 'default.yaml'
-    assert default_config_path() == src
+    import capsule_ros.config as cfg
+    src = Path(cfg.__file__).resolve().parent.parent / 'config' / 'default.yaml'
+    if src.is_file():           # running from the source tree: its config/
+        assert default_config_path() == src
+    else:                       # an installed package without its share/: refused by name
+        with pytest.raises(FileNotFoundError, match='default.yaml'):
+            default_config_path()

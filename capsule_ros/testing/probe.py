@@ -45,6 +45,7 @@ class Probe:
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
         self._lock = threading.Lock()
+        self._clients: dict[tuple[Any, str], Any] = {}
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -108,15 +109,17 @@ class Probe:
 
     # --- services / parameters ---------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any | None = None, timeout: float = 15.0) -> Any:
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                raise AssertionError(f'service {name} not available after {timeout} s')
-            future = client.call_async(request if request is not None else srv_type.Request())
-            wait_until(future.done, timeout, f'response of {name}')
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        """Call service ``name``; the client is kept for later calls (destroying a client the
+        executor is still waiting on leaves an exception nobody retrieves)."""
+        with self._lock:
+            client = self._clients.get((srv_type, name))
+            if client is None:
+                client = self._clients[(srv_type, name)] = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise AssertionError(f'service {name} not available after {timeout} s')
+        future = client.call_async(request if request is not None else srv_type.Request())
+        wait_until(future.done, timeout, f'response of {name}')
+        return future.result()
 
     def set_parameters(self, node_name: str, values: dict[str, Any], timeout: float = 15.0) -> list[Any]:
         """Set parameters on another node; returns the SetParametersResult list."""
