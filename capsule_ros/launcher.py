@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 from .cli.options import DOMAIN_IDS, domain_from_env, domain_id, finite, nonneg
 from .launch_args import LaunchArgumentError, write_overrides
 from .processes import NodeProcess, child_env, node_command, pick_domain_id
-from .sim.contract import COIL_DRIVER_NODE, SIMULATOR_NODE
+from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
 __all__ = ['add_arguments', 'run', 'main', 'summarize', 'check_start_values']
 
@@ -152,6 +152,25 @@ def _setting(name: str, value: Any, in_file: Any, arg) -> Any:
     return value
 
 
+def _check_topic_names(names: Sequence[str]) -> None:
+    """``--topics``: names rcl accepts, also once expanded (``a//b`` is refused as rcl would)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rclpy.validate_topic_name import validate_topic_name
+
+    for name in names:
+        for part in str(name).split(','):
+            if not part.strip():
+                continue
+            try:
+                validate_topic_name(part.strip())
+                validate_full_topic_name(expand_topic_name(part.strip(), RECORDER_NODE, '/'))
+            except (InvalidTopicNameException, ValueError) as exc:
+                why = str(exc).splitlines()[0].split(', at /')[0].replace('Invalid topic name: ', '')
+                raise ValueError(f'--topics: invalid topic name {part.strip()!r} ({why.rstrip(": ")})') from None
+
+
 def _physical_items(items: Sequence[str]) -> list[str]:
     """The ``--set NAME=VALUE`` items of physical parameters (the analysis takes only those)."""
     from .model.params import FOLD_KEYS, PARAMETER_SPECS
@@ -182,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(f'parameters file {config} does not exist')
         if args.record:
             _record_path(args.record)
+            _check_topic_names(args.topics or [])
         overrides = _overrides(args, config)
         domain = args.domain_id if args.domain_id is not None else domain_from_env()
         log_dir = Path(args.log_dir) if args.log_dir else None

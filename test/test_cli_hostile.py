@@ -64,6 +64,8 @@ CASES = [
     (RUN + ['--config', 'badcoil.yaml'], 'frequency', {}),
     (RUN + ['--config', 'afile'], 'ros__parameters', {}),
     (RUN + ['--log-dir', 'afile'], '--log-dir', {}),
+    (RUN + ['--record', 'x.mcap', '--topics', 'bad name!'], '--topics', {}),
+    (RUN + ['--record', 'x.mcap', '--topics', 'a//b'], '--topics', {}),
     # capsule-ros demo (capsule_ros/demo.py)
     (['demo', '--time-limit', '0'], '--time-limit', {}),
     (['demo', '--time-limit', '1e308'], '--time-limit', {}),
