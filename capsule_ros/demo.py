@@ -27,6 +27,8 @@ __all__ = ['add_arguments', 'run', 'main']
 
 #: sim seconds of the run after the last fold is cleared (the capsule back at cruise)
 AFTER_CROSSING = 1.0
+#: the climber's speed limit: back off once unstuck and faster than 20 mm/s (see sim/fold_climber.py)
+CLIMBER_ARGS = ('--ros-args', '-p', 'max_speed:=0.02')
 
 
 #: the shortest wall-clock limit accepted [s]: starting the four nodes alone takes about that
@@ -167,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     try:
         for name in ('recorder', 'simulator', 'coil_driver', 'fold_climber'):
-            procs.append(NodeProcess(name, node_command(name, files if name != 'fold_climber' else ()),
+            procs.append(NodeProcess(name, node_command(name, files if name != 'fold_climber' else CLIMBER_ARGS),
                                      logs, env, log_name=f'{name}.log'))
         sim = procs[1]
         watcher = _Watcher(domain)

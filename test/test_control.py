@@ -83,7 +83,7 @@ def test_bad_settings_are_refused(bad):
 
 def test_speed_limit_releases_the_climb_and_a_new_stall_resumes_below_it():
     """Climbing and fast -> cruise ('release'); stalled again at the fold -> one step below."""
-    s = ClimberSettings()
+    s = ClimberSettings(max_speed=0.02)
     ctl = FoldClimber(s)
     t, x = 0.0, 0.010
     while ctl.command.mode != 'climb':            # stalled against a resisting fold
@@ -109,7 +109,7 @@ def test_speed_limit_releases_the_climb_and_a_new_stall_resumes_below_it():
 
 
 def test_slow_climb_is_not_released():
-    s = ClimberSettings()
+    s = ClimberSettings(max_speed=0.02)
     ctl = FoldClimber(s)
     t, x = 0.0, 0.010
     while ctl.command.mode != 'climb':

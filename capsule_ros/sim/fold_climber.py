@@ -9,7 +9,8 @@ The rule, in simulation time:
   ``stall_window`` seconds, raise the amplitude by ``amplitude_step``, up to
   ``max_amplitude``; at the maximum, raise the duty cycle by ``duty_step`` up to
   ``max_duty``.  After a raise the next one waits a whole ``stall_window``.
-* **speed limit**: while climbing, as soon as the capsule moves faster than
+* **speed limit** (off by default, ``max_speed`` 10 m/s; the main job uses 0.02):
+  while climbing, as soon as the capsule moves faster than
   ``max_speed`` (over the last ``speed_window``) it is unstuck: back to cruise,
   remembering the drive one step below the one that moved it; a new stall at the
   same fold resumes from there instead of from cruise.  A capsule in a bowel
@@ -52,7 +53,7 @@ class ClimberSettings:
     stall_window: float = 0.5        #: [s of simulation time]
     stall_distance: float = 0.2e-3   #: progress below this over a window is a stall [m]
     contact_force: float = 1e-3      #: |F_x| above this is contact with a fold [N]
-    max_speed: float = 0.02          #: faster than this while climbing: back to cruise [m/s]
+    max_speed: float = 10.0          #: faster than this while climbing: back to cruise [m/s] (10: off)
     speed_window: float = 0.1        #: window of the speed estimate [s of simulation time]
 
     def __post_init__(self) -> None:
