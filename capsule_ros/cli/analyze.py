@@ -7,17 +7,9 @@ import sys
 import warnings
 from pathlib import Path
 
+from .options import int_at_least
+
 __all__ = ['register', 'cmd_analyze']
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 2:
-        raise argparse.ArgumentTypeError(f'must be >= 2, got {text!r}')
-    return value
 
 
 def _tolerance(text: str) -> float:
@@ -48,7 +40,7 @@ def register(subparsers) -> None:
     p.add_argument('--csv-topics', metavar='T1,T2', default='',
                    help='comma-separated topics to export as CSV into DIR (message fields '
                         'flattened, e.g. capsule/state,coil/force)')
-    p.add_argument('--steady-periods', type=_positive_int, default=20, metavar='N',
+    p.add_argument('--steady-periods', type=int_at_least(2), default=20, metavar='N',
                    help='excitation periods at the end taken as the steady state (default 20, '
                         'as Sec. 3.3 keeps the last 20 of 300)')
     p.add_argument('--tolerance', type=_tolerance, default=1e-3, metavar='RTOL',

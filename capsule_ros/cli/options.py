@@ -40,23 +40,32 @@ def nonneg(text: str) -> float:
     return value
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
+def integer(text: str) -> int:
+    """An integer (the one parse of integer options)."""
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {text!r}')
-    return value
+
+
+def int_at_least(lo: int):
+    """An argparse type: an integer >= ``lo``."""
+    def check(text: str) -> int:
+        value = integer(text)
+        if value < lo:
+            raise argparse.ArgumentTypeError(f'must be >= {lo}, got {text!r}')
+        return value
+    check.__name__ = f'integer >= {lo}'
+    return check
+
+
+#: an integer >= 1
+positive_int = int_at_least(1)
 
 
 def domain_id(text: str) -> int:
     """A ROS_DOMAIN_ID in DOMAIN_IDS."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    value = integer(text)
     if not DOMAIN_IDS[0] <= value <= DOMAIN_IDS[1]:
         raise argparse.ArgumentTypeError(f'must be in {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]}, got {text!r}')
     return value
