@@ -147,7 +147,7 @@ def run_once(rate: float, duration: float, executor: str, drain: int, lead: int,
              heartbeat: str = 'fast') -> dict:
     sys.path.insert(0, str(REPO))
     from capsule_ros.bag import summary
-    from capsule_ros.nodes._common import FASTDDS_PROFILE
+    from capsule_ros.dds import FASTDDS_PROFILE
 
     out = workdir / f'bench_{executor}_{drain}_{poll}_{int(rate)}_{time.monotonic_ns()}.mcap'
     env = ros_env()

@@ -65,11 +65,13 @@ class _Watcher:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
 
+        from .dds import fastdds_profile
         from .sim.contract import STATE, STATE_NAMES
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(f'capsule_demo_{os.getpid()}', context=self.context)
+        with fastdds_profile():
+            self.node = rclpy.create_node(f'capsule_demo_{os.getpid()}', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._ix = STATE_NAMES.index('x_c')

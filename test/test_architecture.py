@@ -11,12 +11,13 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parent.parent / 'capsule_ros'
-SHARED = {'validation', 'paths', 'config', 'mapcache', 'processes', 'launch_args', 'warmup'}
+SHARED = {'validation', 'paths', 'config', 'mapcache', 'processes', 'launch_args', 'warmup', 'dds'}
 #: package (first component under capsule_ros) -> what it may import of capsule_ros
 ALLOWED = {
     'model': {'model'},
     'sim': {'model', 'sim', 'validation', 'mapcache', 'paths'},
     'validation': set(),
+    'dds': set(),
     'paths': set(),
     'config': {'model', 'paths', 'sim'},
     'mapcache': {'model', 'paths'},

@@ -41,6 +41,7 @@ from capsule_ros.bag.schema import MessageDefinitionError, message_definition
 
 from . import DEFAULT_HOST, DEFAULT_PORT, NODE_NAME
 from ..bag.qos import qos_for_offers
+from ..dds import fastdds_profile
 from ..nodes._subscriptions import message_class, take_all
 
 __all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'NODE_NAME', 'MESSAGE_ENCODING', 'BridgeError',
@@ -441,7 +442,8 @@ def serve(host: str | None = None, port: Any = DEFAULT_PORT, topics: Iterable[st
 
         rclpy.init(args=[])
         try:
-            bridge = FoxgloveBridge(fx_context, events, topics=names, **options)
+            with fastdds_profile():
+                bridge = FoxgloveBridge(fx_context, events, topics=names, **options)
             if network:
                 print(f'capsule-ros foxglove: warning: listening on {address}: the ROS graph is '
                       f'reachable from the network (no authentication)', file=sys.stderr,

@@ -4,34 +4,16 @@ Parameters are declared with :func:`capsule_ros.nodes.params.declare`.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
-import tempfile
 from typing import Any, Callable, Sequence
 
+from ..dds import fastdds_profile
 from ..validation import finite_float  # noqa: F401 - re-exported to the nodes
 
 __all__ = ['prepare_environment', 'run_node', 'side_node', 'process_age', 'stamp_ns', 'ns_to_time',
-           'finite_float', 'FASTDDS_PROFILE']
-
-#: Fast DDS profile of every capsule_ros node process (unless the user gives one with
-#: ``FASTRTPS_DEFAULT_PROFILES_FILE``).  Reliable writers send a heartbeat ("what I sent so far")
-#: every 50 ms instead of Fast DDS's default 3 s.  A sample that the shared-memory transport
-#: dropped (a reader's port full while its process had no CPU) is re-sent only after the reader
-#: learns of it from a heartbeat; small messages (/clock, capsule/pitch) carry none piggybacked,
-#: so with the default such a drop stalled a topic for up to 3 s and with it the recorder's
-#: progress and the simulator (benchmarks/RESULTS-nodes.md).  QoS (reliability, durability,
-#: history) still comes from ROS, so every default client matches as before.
-FASTDDS_PROFILE = '''<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_writer profile_name="capsule_ros_writer" is_default_profile="true">
-    <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
-    </times>
-  </data_writer>
-</profiles>
-'''
-_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+           'finite_float']
 
 
 def prepare_environment() -> None:
@@ -60,20 +42,21 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    profile = _write_fastdds_profile()
+    profile = contextlib.ExitStack()    # Fast DDS reads it when the first node is made
+    profile.enter_context(fastdds_profile())
     node = None
     code = 0
     try:
         rclpy.init(args=list(args) if args is not None else sys.argv)
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
     except BaseException:
-        _remove_fastdds_profile(profile)
+        profile.close()
         raise
     try:
         try:
-            node = factory()     # Fast DDS reads the profile when the first node is made
+            node = factory()
         finally:
-            _remove_fastdds_profile(profile)
+            profile.close()
         executor.add_node(node)
         spin_with = getattr(node, 'spin_with', None)
         if callable(spin_with):
@@ -100,29 +83,6 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
         if rclpy.ok():
             rclpy.shutdown()
     return code
-
-
-def _write_fastdds_profile() -> str | None:
-    """:data:`FASTDDS_PROFILE` as a temporary file named in the environment (Fast DDS only, and only
-    when the user has no profile of their own); returns its path, to delete once the node exists."""
-    if any(os.environ.get(k) for k in _PROFILE_VARS):
-        return None
-    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
-        return None
-    fd, path = tempfile.mkstemp(prefix='capsule_ros_fastdds_', suffix='.xml')
-    with os.fdopen(fd, 'w') as f:
-        f.write(FASTDDS_PROFILE)
-    os.environ[_PROFILE_VARS[0]] = path
-    return path
-
-
-def _remove_fastdds_profile(path: str | None) -> None:
-    if path is not None:
-        os.environ.pop(_PROFILE_VARS[0], None)
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
 
 
 def side_node(node: Any, suffix: str) -> Any:
