@@ -60,14 +60,17 @@ class FoxgloveClient:
     def topics(self) -> dict[str, dict]:
         return {c['topic']: c for c in self.channels.values()}
 
-    def pump(self, until: Callable[[], Any], timeout: float, what: str) -> Any:
-        """Handle server messages until ``until()`` is truthy (AssertionError after ``timeout`` s)."""
+    def pump(self, until: Callable[[], Any], timeout: float, what: str, fail: bool = True) -> Any:
+        """Handle server messages until ``until()`` is truthy (AssertionError after ``timeout`` s,
+        or its falsy value if not ``fail``)."""
         deadline = time.monotonic() + timeout
         while True:
             value = until()
             if value:
                 return value
             if time.monotonic() > deadline:
+                if not fail:
+                    return value
                 raise AssertionError(f'timed out after {timeout} s waiting for {what}')
             try:
                 self._handle(self.ws.recv(timeout=0.2))
@@ -278,9 +281,11 @@ def test_late_latched_vanishing_and_filtered_topics(bridge, clients, probe):
 
     wait_advertised(proc, late, latched)
     sub_late, sub_latched = a.subscribe(late), a.subscribe(latched)
-    probe.publish_until_matched(pub, String(data='hello foxglove'))
-    a.pump(lambda: a.frames[sub_late] and a.frames[sub_latched], 60.0, 'both messages')
-    assert [m.data for _, m in a.decoded(sub_late)] == ['hello foxglove']
+    probe.publish_until(pub, String(data='hello foxglove'),
+                        lambda: a.pump(lambda: a.frames[sub_late], 0.2, '', fail=False), 60.0,
+                        'the late topic through the bridge', every=1.0)
+    a.pump(lambda: a.frames[sub_latched], 60.0, 'the latched message')
+    assert {m.data for _, m in a.decoded(sub_late)} == {'hello foxglove'}
     assert {m.data for _, m in a.decoded(sub_latched)} == {'folds v1'}
 
     # a second client subscribing later gets the latched message too

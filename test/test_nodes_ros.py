@@ -233,12 +233,12 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     for name, values in bad.items():
         pub = probe.publisher(f'coil/{name}', Float64)
         probe.wait_for_subscribers(f'coil/{name}')
-        wait_until(lambda: pub.get_subscription_count() >= 1, 15, f'coil/{name} matched')
         pubs[name] = pub
-        for value in values:
-            pub.publish(Float64(data=value))
-    pubs['amplitude'].publish(Float64(data=0.015))          # a good one, after the bad ones
-    wait_until(lambda: probe.get_parameters('coil_driver', ['amplitude'])[0] == 0.015, 15, 'amplitude 0.015')
+        last = f'coil/{name}: refused value {values[-1]!r}'
+        probe.publish_until(pub, [Float64(data=v) for v in values], lambda: last in drv.output(), 30, last)
+    probe.publish_until(pubs['amplitude'], Float64(data=0.015),       # a good one, after the bad ones
+                        lambda: probe.get_parameters('coil_driver', ['amplitude'])[0] == 0.015, 30,
+                        'amplitude 0.015')
     assert probe.get_parameters('coil_driver', ['frequency', 'duty_cycle']) == [20.0, 0.5]
     wait_until(lambda: 'coil/duty_cycle: refused value -inf' in drv.output(), 15, 'duty warning')
     out = drv.output()
@@ -251,11 +251,10 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
         assert not res.successful and res.reason, (name, value)
     # a non-finite coil/force
     fpub = probe.publisher('coil/force', WrenchStamped)
-    wait_until(lambda: fpub.get_subscription_count() >= 1, 15, 'coil/force matched')
     m = WrenchStamped()
     m.wrench.force.x = math.nan
-    fpub.publish(m)
-    wait_until(lambda: 'coil/force: refused force.x = nan' in sim.output(), 15, 'coil/force warning')
+    probe.publish_until(fpub, m, lambda: 'coil/force: refused force.x = nan' in sim.output(), 30,
+                        'coil/force warning')
     # simulator parameters
     for values in ({'capsule.radius': -1.0}, {'capsule.radius': 0.0}, {'capsule.radius': math.nan},
                    {'spring.stiffness': math.inf}, {'publish_rate': 0.0}, {'real_time_factor': -1.0},
@@ -352,8 +351,9 @@ def test_frequency_change_starts_a_fresh_period(launch, probe):
     start_sim(launch, probe, {'real_time_factor': 1.0, 'wait_for_recorder': True}, {'amplitude': 0.02})
     clk.wait_for(lambda c: c and max(c) >= 300_000_000, 90, 'sim time 0.3 s')
     pub = probe.publisher('coil/frequency', Float64)
-    wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/frequency matched')
-    pub.publish(Float64(data=10.0))
+    probe.publish_until(pub, Float64(data=10.0),
+                        lambda: probe.get_parameters('coil_driver', ['frequency']) == [10.0], 30,
+                        'coil_driver at 10 Hz')
     # wait for two full periods of the new wave
     def new_periods(f):
         falls = {t for t, v in f if v == 0.0}
@@ -401,13 +401,12 @@ def test_plain_force_input_without_handshake(launch, probe):
     from std_srvs.srv import SetBool
     clk.wait_for(lambda c: c and max(c) >= 100_000_000, 90, 'sim time 0.1 s')
     pub = probe.publisher('coil/force', WrenchStamped)
-    wait_until(lambda: pub.get_subscription_count() >= 1, 15, 'coil/force matched')
     m = WrenchStamped()
     m.wrench.force.x = 0.02            # stamp 0: in the past
-    pub.publish(m)
-    st.wait_for(lambda s: any(it[2][I['late_forces']] >= 1 for it in s), 30, 'late message counted')
+    probe.publish_until(pub, m, lambda: any(it[2][I['late_forces']] >= 1 for it in st.snapshot()), 30,
+                        'late message counted', every=1.0)
     on = next(it for it in sorted(st.snapshot()) if it[2][I['F_e']] == 0.02)
-    assert on[2][I['late_forces']] == 1 and on[0] >= 100_000_000
+    assert on[2][I['late_forces']] >= 1 and on[0] >= 100_000_000
     # a future stamp: sent while the simulation is paused, so it is in the simulator's queue
     # (acknowledged by its reader) before the simulation time can reach it, however slow DDS is
     res = probe.call(SetBool, '/capsule_simulator/pause', SetBool.Request(data=True))
@@ -422,7 +421,8 @@ def test_plain_force_input_without_handshake(launch, probe):
     st.wait_for(lambda s: any(it[0] >= off_at + 5_000_000 for it in s), 60, 'past the off stamp')
     rows = {t: row for t, _, row in st.snapshot()}
     assert rows[off_at - 1_000_000][I['F_e']] == 0.02 and rows[off_at][I['F_e']] == 0.0
-    assert rows[off_at][I['late_forces']] == 1, 'a future stamp is not late'
+    assert rows[off_at][I['late_forces']] == rows[off_at - 1_000_000][I['late_forces']], \
+        'a future stamp is not late'
     assert 'applied at once' in sim.output()
 
 

@@ -344,19 +344,18 @@ def test_recorder_lead_holds_the_clock_back(tmp_path, probe, procs):
     wait_until(lambda: progress.get_subscription_count() >= 1 and
                clock.sub.get_publisher_count() >= 1, 30, 'the replay matched')
 
-    def report(k: int) -> None:
+    def report(k: int, then: int) -> None:
+        """Report progress at message ``k`` (re-sent until the replay has published ``then``)."""
         c = Clock()
         c.clock.nanosec = k * 1_000_000
-        progress.publish(c)
+        probe.publish_until(progress, c, lambda: len(clock.snapshot()) >= then, 30, f'{then} clocks')
 
     assert probe.call(Trigger, '/capsule_replay/resume').success
     clock.wait_count(2, timeout=30)
     time.sleep(0.5)   # held back: nothing more without progress
     assert clock.snapshot() == [0, 1]
-    report(0)
-    clock.wait_count(3, timeout=30)
-    report(5)
-    clock.wait_count(8, timeout=30)
+    report(0, then=3)
+    report(5, then=8)
     time.sleep(0.5)
     assert clock.snapshot() == list(range(8)), (clock.snapshot(), clock.recv_times, play.output())
     # no progress for 2 s: the replay stops waiting and plays the rest

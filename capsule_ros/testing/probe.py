@@ -6,6 +6,7 @@ import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
 
+from ..dds import fastdds_profile
 from ..sim.contract import RECORDER_PROGRESS
 
 __all__ = ['Probe', 'Collector', 'wait_until', 'state_dict', 'COLLECT_DEPTH']
@@ -29,11 +30,18 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str = 'condit
 
 
 class Probe:
-    """In-process rclpy node (own context) spun in a thread; helpers for graph, topics, services."""
+    """In-process rclpy node (own context) spun in a thread; helpers for graph, topics, services.
+
+    One executor thread (``SingleThreadedExecutor``): rclpy's ``MultiThreadedExecutor`` costs so
+    much per callback that a probe playing the recorder (:meth:`backpressure`) held a real-time
+    simulator at 1-35 % of real time; with one thread it keeps 1 kHz ``/clock`` + ``capsule/state``
+    at real time.  Nothing the probe runs in a callback blocks, and the test's own thread waits on
+    service futures that this thread completes.
+    """
 
     def __init__(self, name: str = 'test_probe', domain_id: int | None = None) -> None:
         import rclpy
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
 
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -41,8 +49,9 @@ class Probe:
             domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # read by rcl at init
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(f'{name}_{os.getpid()}', context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        with fastdds_profile():   # the nodes' writer heartbeat, for the probe's publishers too
+            self.node = rclpy.create_node(f'{name}_{os.getpid()}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._lock = threading.Lock()
         self._clients: dict[tuple[Any, str], Any] = {}
@@ -102,10 +111,31 @@ class Probe:
     def publisher(self, topic: str, msg_type: Any, qos: Any = 10):
         return self.node.create_publisher(msg_type, topic, qos)
 
-    def publish_until_matched(self, pub, msg, subscribers: int = 1, timeout: float = 15.0) -> None:
-        wait_until(lambda: pub.get_subscription_count() >= subscribers, timeout,
-                   f'{subscribers} subscriber(s) on {pub.topic_name}')
-        pub.publish(msg)
+    def publish_until(self, pub, msgs: Any, done: Callable[[], Any], timeout: float = 30.0,
+                      what: str = 'the message to take effect', every: float = 0.25) -> Any:
+        """Publish ``msgs`` (one message or a list) again every ``every`` s until ``done()`` is
+        truthy; returns its value, AssertionError after ``timeout`` s.
+
+        ``pub.get_subscription_count()`` counts the subscriptions *this* side has matched; the
+        subscriber's side may not know this publisher yet (on a loaded machine, for a while), and
+        a volatile subscription drops what arrives from a publisher it has not matched.  So a test
+        does not publish once and hope: it publishes until the effect is seen, as a controller
+        re-sending its set-point would.  Use it only for messages whose repetition is harmless.
+        """
+        batch = list(msgs) if isinstance(msgs, (list, tuple)) else [msgs]
+        deadline = time.monotonic() + timeout
+        while True:
+            for m in batch:
+                pub.publish(m)
+            resend = time.monotonic() + every
+            while time.monotonic() < resend:
+                value = done()
+                if value:
+                    return value
+                time.sleep(0.02)
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout} s waiting for {what} '
+                                     f'(published on {pub.topic_name})')
 
     # --- services / parameters ---------------------------------------------------
     def call(self, srv_type: Any, name: str, request: Any | None = None, timeout: float = 15.0) -> Any:

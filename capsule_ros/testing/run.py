@@ -7,7 +7,9 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from ..processes import NodeProcess, child_env, fresh_domain_id, param_args
-from ..sim.contract import COIL_AMPLITUDE, COIL_DUTY_CYCLE, COIL_FREQUENCY, EXECUTABLES, STATE
+from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FREQUENCY, EXECUTABLES,
+                            STATE)
+from ..sim.wave import check_value
 from .probe import Probe, state_dict, wait_until
 
 __all__ = ['CapsuleRun']
@@ -115,12 +117,23 @@ class CapsuleRun:
         return proc
 
     def set_excitation(self, amplitude: float | None = None, frequency: float | None = None,
-                       duty_cycle: float | None = None) -> None:
-        """Publish excitation settings on coil/amplitude, coil/frequency, coil/duty_cycle."""
+                       duty_cycle: float | None = None, timeout: float = 30.0) -> None:
+        """Publish excitation settings on coil/amplitude, coil/frequency, coil/duty_cycle and return
+        once the coil driver holds them (its parameters), re-sending until then.
+
+        A value the coil driver would refuse raises ``ValueError`` here, before anything is sent.
+        """
         from std_msgs.msg import Float64
-        for name, value in (('frequency', frequency), ('duty_cycle', duty_cycle), ('amplitude', amplitude)):
-            if value is not None:
-                self._pubs[name].publish(Float64(data=float(value)))
+        wanted = {name: check_value(name, value) for name, value in
+                  (('frequency', frequency), ('duty_cycle', duty_cycle), ('amplitude', amplitude))
+                  if value is not None}
+        for name, value in wanted.items():
+            self.probe.publish_until(
+                self._pubs[name], Float64(data=value),
+                lambda n=name, v=value: self._died() or self.probe.get_parameters(COIL_DRIVER_NODE, [n]) == [v],
+                timeout, f'coil_driver {name} = {value!r}')
+        if self._died():
+            raise AssertionError(f'a node died:\n{self._death_report()}')
 
     def latest(self) -> dict[str, float] | None:
         """The newest capsule/state as a dict (x_c, v_c, x_m, ..., gamma, t), or None."""
