@@ -37,15 +37,15 @@ MIN_TIMEOUT = 5.0
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from .cli.options import DOMAIN_IDS, domain_id, within
-    from .launch_args import SIMULATOR_RANGES
+    from .sim.run_settings import RANGES
     p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: the installed '
                    'config/two_folds.yaml, the Fig. 6 set-up)')
     p.add_argument('--out', metavar='DIR', default='out', help='where the recording, the plot and the '
                    'animation go (default: out/)')
-    p.add_argument('--time-limit', type=within(0.0, SIMULATOR_RANGES['end_time'][1], lo_open=True),
+    p.add_argument('--time-limit', type=within(0.0, RANGES['end_time'][1], lo_open=True),
                    default=60.0, metavar='S',
                    help='simulation time after which the run ends even if a fold is not crossed (default 60)')
-    p.add_argument('--real-time-factor', '--rtf', dest='rtf', type=within(*SIMULATOR_RANGES['real_time_factor']),
+    p.add_argument('--real-time-factor', '--rtf', dest='rtf', type=within(*RANGES['real_time_factor']),
                    default=1.0, metavar='X',
                    help='simulator real_time_factor (default 1: the controller reacts as it would on the robot; '
                         '0 = as fast as possible, where a Python controller that cannot take 2000 messages/s '

@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping
 import yaml
 
 from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from .sim.run_settings import RANGES as RUN_RANGES
 
 __all__ = ['LaunchArgument', 'ARGUMENTS', 'node_overrides', 'recording', 'write_overrides', 'LaunchArgumentError']
 
@@ -116,15 +117,9 @@ def _within(lo: float, hi: float, lo_open: bool = False) -> Callable[[Any], Any]
     return check
 
 
-#: the simulator's declared ranges of its launch-argument settings (nodes/simulator.py
-#: declares the same: publish_rate (0, 1e5] Hz, real_time_factor [0, 1e6], end_time [0, 1e9] s,
-#: initial_position [-10, 10] m)
-SIMULATOR_RANGES = {'publish_rate': (1.0, 1e5, False), 'real_time_factor': (0.0, 1e6, False),
-                    'end_time': (0.0, 1e9, False), 'initial_position': (-10.0, 10.0, False)}
-
-
 def _sim(name: str) -> Callable[[Any], Any]:
-    return _within(*SIMULATOR_RANGES[name])
+    """The range the simulator declares for ``name`` (one table: sim/run_settings.py)."""
+    return _within(*RUN_RANGES[name])
 
 
 def _contact_model(value: str) -> str:

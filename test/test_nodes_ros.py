@@ -277,6 +277,10 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     for spec in PARAMETER_SPECS:
         (rng,) = by_name[spec.name].floating_point_range
         assert (rng.from_value, rng.to_value) == (spec.lo, spec.hi), spec.name
+    from capsule_ros.sim.run_settings import RANGES   # the table the launch arguments check against
+    for name, bounds in RANGES.items():
+        (rng,) = by_name[name].floating_point_range
+        assert (rng.from_value, rng.to_value) == bounds, name
     assert sim.alive() and drv.alive()
     # good values take effect: a huge friction (mu G = 0.34 N) holds the shell; then a new rate
     n0 = len(st)

@@ -205,8 +205,8 @@ def test_chunk_grid_constant():
 
 def test_simulator_constants_match_the_model():
     from capsule_ros.model.dynamics import EventKind
-    from capsule_ros.nodes import simulator
-    assert simulator.FORCE_CHANGE == EventKind.FORCE_CHANGE
+    from capsule_ros.sim import runner
+    assert runner.FORCE_CHANGE == EventKind.FORCE_CHANGE
 
 
 def test_launch_file_names_the_executables():
