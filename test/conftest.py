@@ -102,6 +102,16 @@ class Probe(_Probe):
 
 
 # --- fixtures ----------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def private_map_cache(tmp_path_factory):
+    """A resistance-map cache of the module's own (``CAPSULE_ROS_CACHE``): its maps neither come
+    from nor fill the shared one.  Use with ``pytestmark = pytest.mark.usefixtures(...)``."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv('CAPSULE_ROS_CACHE', str(tmp_path_factory.mktemp('cache')))
+    yield
+    mp.undo()
+
+
 @pytest.fixture(scope='session')
 def domain_id() -> int:
     return DOMAIN_ID

@@ -12,13 +12,12 @@ rosbags' serializer (no ROS process); the recovered files are read back by rosba
 from __future__ import annotations
 
 import math
-import signal
 import warnings
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import time_bound
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.stream_reader import StreamReader
@@ -37,18 +36,6 @@ T = TS.types
 CASE_SECONDS = 10.0
 N_STATES = 60
 
-
-@contextmanager
-def time_bound(seconds: float = CASE_SECONDS):
-    def _alarm(signum, frame):  # noqa: ARG001
-        raise TimeoutError(f'more than {seconds} s: a hang')
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 # ------------------------------------------------------------------ a small real recording
@@ -187,7 +174,7 @@ def test_truncated_at_every_kth_byte_and_every_record_boundary(real, tmp_path):
     for i, cut in enumerate(cuts):
         part = tmp_path / f'cut_{cut}.mcap'
         part.write_bytes(data[:cut])
-        with time_bound():
+        with time_bound(CASE_SECONDS):
             if cut < len(MAGIC):
                 with pytest.raises(NotMcapError):
                     _read_all(part)
@@ -234,7 +221,7 @@ def test_bit_flips_lose_only_what_they_damage_and_say_so(real, tmp_path, flips):
         buf[int(where * len(buf))] ^= 1 << bit
     part = tmp_path / 'flipped.mcap'
     part.write_bytes(bytes(buf))
-    with time_bound():
+    with time_bound(CASE_SECONDS):
         try:
             got, warned, info = _read_all(part)
         except NotMcapError:                      # the magic itself was hit
@@ -281,7 +268,7 @@ def test_damage_found_by_the_flips(real, tmp_path, damage):
         buf[at:at + 8] = (2**62).to_bytes(8, 'little')
     part = tmp_path / 'damaged.mcap'
     part.write_bytes(bytes(buf))
-    with time_bound():
+    with time_bound(CASE_SECONDS):
         got, warned, info = _read_all(part)
     assert warned and _is_subsequence(got, full) and len(got) < len(full)
 
@@ -297,7 +284,7 @@ def test_random_bytes_are_refused_or_read_as_far_as_they_go(tmp_path, junk, with
     part = tmp_path / 'junk.mcap'
     content = (MAGIC if with_magic else b'') + junk
     part.write_bytes(content)
-    with time_bound():
+    with time_bound(CASE_SECONDS):
         try:
             got, warned, info = _read_all(part)
         except NotMcapError as exc:

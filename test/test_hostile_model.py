@@ -12,11 +12,10 @@ they are what made the ranges tighter (see ``model/params.py``).
 from __future__ import annotations
 
 import math
-import signal
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
+from helpers import time_bound
 from hypothesis import HealthCheck, Phase, event, example, given, settings
 from hypothesis import strategies as st
 
@@ -31,19 +30,6 @@ SPECS = {s.name: s for s in PARAMETER_SPECS}
 #: per-example wall-clock bound [s]: a map of 400 nodes takes < 1 s when it converges
 CASE_SECONDS = 20
 
-
-@contextmanager
-def time_bound(seconds: float):
-    """TimeoutError if the block runs longer (a hang is a failure, not a stuck test run)."""
-    def _alarm(signum, frame):  # noqa: ARG001
-        raise TimeoutError(f'more than {seconds} s')
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def log_uniform(name: str, lo: float | None = None, hi: float | None = None, zero: bool = True):
@@ -101,23 +87,11 @@ FUZZ = settings(deadline=None, derandomize=True, max_examples=60, database=None,
                                        HealthCheck.data_too_large])
 
 
-@pytest.fixture(scope='module')
-def own_cache(tmp_path_factory):
-    """A map cache of this module's own (the shared one must not fill with random maps)."""
-    import os
-    old = os.environ.get('CAPSULE_ROS_CACHE')
-    os.environ['CAPSULE_ROS_CACHE'] = str(tmp_path_factory.mktemp('cache'))
-    yield
-    if old is None:
-        del os.environ['CAPSULE_ROS_CACHE']
-    else:
-        os.environ['CAPSULE_ROS_CACHE'] = old
-
-
 @FUZZ
 @given(valid_params())
 @example(TABLE1_KWARGS)
-def test_random_valid_params_map_and_run_or_are_refused(own_cache, kwargs):
+@pytest.mark.usefixtures('private_map_cache')
+def test_random_valid_params_map_and_run_or_are_refused(kwargs):
     from capsule_ros.mapcache import load_or_build
     from capsule_ros.model.resistance import build_map
 
@@ -212,3 +186,20 @@ def test_table1_and_the_papers_sweeps_stay_valid(changes):
     assert p.fastest_time_scale()[0] >= MIN_TIME_SCALE
     for s in (spec('tissue.young_modulus'), spec('tissue.thickness')):
         s.check(getattr(p, s.attr))
+
+
+@pytest.mark.usefixtures('private_map_cache')
+def test_a_fold_too_steep_for_the_capsule_is_refused_by_name():
+    """Found by the fuzzing above: a fold of 0.8 R over a half-width of 0.01 R under a short
+    capsule leaves 6.5 % of the map without an equilibrium of eq. (27); the map is refused with
+    the fold named instead of feeding the dynamics forces that balance nothing."""
+    from capsule_ros.model.resistance import build_map
+    steep = CapsuleParams(**{**TABLE1_KWARGS, 'R': 1e-3, 'L': 1e-9, 'E': 1000.0, 'H': 1e-3, 'weight': 1e-6,
+                             'folds': (Fold(x_b=1e-5, h=8e-4, w=1e-5),)})
+    lo, hi = influence_range(steep)
+    with pytest.raises(ParameterError, match=r'no equilibrium of eq\. \(27\) .* near fold 0 \(folds.height 0.0008 m'):
+        build_map(steep, step=2e-5, x_range=(lo, min(hi, lo + 8e-3)))
+    # the same fold, wide enough: a map
+    gentle = steep.replace(folds=(Fold(x_b=1e-5, h=8e-4, w=5e-3),), L=15e-3)
+    rmap = build_map(gentle, step=2e-5)
+    assert float(np.mean(rmap.residual > 1e-6)) <= 0.02

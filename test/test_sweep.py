@@ -4,7 +4,6 @@ series (analysis.portraits), sweep tasks (analysis.tasks), the crossing rule
 dynamics."""
 import csv
 import math
-import os
 import pickle
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
@@ -20,15 +19,7 @@ from capsule_ros.model.folds import crossed_position, fold_crossed, folds_crosse
 from capsule_ros.model.params import CapsuleParams, Fold, ParameterError
 
 
-@pytest.fixture(scope='module', autouse=True)
-def _cache(tmp_path_factory):
-    old = os.environ.get('CAPSULE_ROS_CACHE')
-    os.environ['CAPSULE_ROS_CACHE'] = str(tmp_path_factory.mktemp('cache'))
-    yield
-    if old is None:
-        os.environ.pop('CAPSULE_ROS_CACHE', None)
-    else:
-        os.environ['CAPSULE_ROS_CACHE'] = old
+pytestmark = pytest.mark.usefixtures('private_map_cache')
 
 
 def fold_params(h=1.3e-3, w=1.665e-3):

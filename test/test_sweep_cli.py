@@ -11,43 +11,19 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import QUICK, cli_main, csv_rows, without_timing
 
 from capsule_ros.analysis.sweep_csv import SweepCSV, settings_path
 from capsule_ros.model.params import ParameterError
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: a cheap search (60 periods per value, 1 mN steps): about 0.1 s per point with the map cached
-QUICK = ['--pd-from', '0.015', '--pd-to', '0.04', '--pd-step', '0.001', '--periods', '60',
-         '--record', '10', '--quiet']
 #: parameters that do not enter the resistance map: one map for the whole module
 FRICTION = ['--vary', 'tissue.friction', '0.15', '0.25', '0.05']
 STIFFNESS = ['--vary', 'spring.stiffness', '50', '70', '20']
 
 
-@pytest.fixture(scope='module', autouse=True)
-def _cache(tmp_path_factory):
-    old = os.environ.get('CAPSULE_ROS_CACHE')
-    os.environ['CAPSULE_ROS_CACHE'] = str(tmp_path_factory.mktemp('cache'))
-    yield
-    if old is None:
-        os.environ.pop('CAPSULE_ROS_CACHE', None)
-    else:
-        os.environ['CAPSULE_ROS_CACHE'] = old
-
-
-def _main(*args):
-    from capsule_ros.cli import main
-    return main([str(a) for a in args])
-
-
-def _rows(path):
-    with open(path, newline='') as fh:
-        return list(csv.DictReader(fh))
-
-
-def _strip_times(rows):
-    return [{k: v for k, v in r.items() if k not in ('wall_s', 'cpu_s')} for r in rows]
+pytestmark = pytest.mark.usefixtures('private_map_cache')
 
 
 # ------------------------------------------------------------------ refusals
@@ -91,7 +67,7 @@ def test_bad_workloads_are_refused_before_any_work(tmp_path, capsys, argv, words
     out = tmp_path / 'out.csv'
     argv = list(argv) + (['--csv', str(out)] if argv[0] == 'critical-force' else [])
     t0 = time.perf_counter()
-    assert _main(*argv) == 2
+    assert cli_main(*argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0] and 'error:' in err[0], err
     assert not out.exists() and not settings_path(out).exists()
@@ -103,7 +79,7 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
     for argv in (C + ['--csv', tmp_path], C + ['--csv', tmp_path / 'file' / 'out.csv'],
                  C + ['--csv', tmp_path / 'ok.csv', '--plot', tmp_path / 'file' / 'p.png'],
                  B + ['--csv', tmp_path], B + ['--crossing-plot', tmp_path / 'file' / 'x.png']):
-        assert _main(*argv) == 2
+        assert cli_main(*argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and ('is a directory' in err[0] or 'not a directory' in err[0]), err
     assert not (tmp_path / 'ok.csv').exists()
@@ -111,15 +87,15 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, capsys):
 
 def test_a_refused_resume_leaves_the_file_alone(tmp_path, capsys):
     out = tmp_path / 'f.csv'
-    assert _main('critical-force', *FRICTION, *QUICK, '--csv', out) == 0
+    assert cli_main('critical-force', *FRICTION, *QUICK, '--csv', out) == 0
     before = out.read_bytes()
-    assert _main('critical-force', *FRICTION, *QUICK, '--periods', '80', '--csv', out,
+    assert cli_main('critical-force', *FRICTION, *QUICK, '--periods', '80', '--csv', out,
                  '--resume') == 2
     err = capsys.readouterr().err
     assert 'settings differ' in err and 'n_periods 60 -> 80' in err
     assert out.read_bytes() == before
     settings_path(out).unlink()
-    assert _main('critical-force', *FRICTION, *QUICK, '--csv', out, '--resume') == 2
+    assert cli_main('critical-force', *FRICTION, *QUICK, '--csv', out, '--resume') == 2
     assert 'no settings file' in capsys.readouterr().err
     assert out.read_bytes() == before
 
@@ -130,7 +106,7 @@ def test_sweep_csv_appends_flushes_and_resumes(tmp_path):
     settings = {'a': 1, 'b': [0.5, None]}
     with SweepCSV(path, ['x', 'y', 'error'], ['x'], settings) as s:
         s.append([0.1, 'one', ''])
-        assert _rows(path) == [{'x': '0.1', 'y': 'one', 'error': ''}]   # on disk at once
+        assert csv_rows(path) == [{'x': '0.1', 'y': 'one', 'error': ''}]   # on disk at once
         s.append([0.2, 'two', 'ValueError: bad'])
         s.append([0.3, 'thr', ''])
     with path.open('ab') as fh:
@@ -142,8 +118,8 @@ def test_sweep_csv_appends_flushes_and_resumes(tmp_path):
         again.append([0.2, 'two', ''])           # the failed point again
         again.append([0.0, 'zero', ''])
     again.finish()
-    assert [r['x'] for r in _rows(path)] == ['0.0', '0.1', '0.2', '0.3']   # key order, one each
-    assert _rows(path)[2]['error'] == ''
+    assert [r['x'] for r in csv_rows(path)] == ['0.0', '0.1', '0.2', '0.3']   # key order, one each
+    assert csv_rows(path)[2]['error'] == ''
     assert json.loads(settings_path(path).read_text()) == settings
     with pytest.raises(ParameterError, match='a 1 -> 2'):
         SweepCSV(path, ['x', 'y', 'error'], ['x'], {'a': 2, 'b': [0.5, None]}, resume=True)
@@ -154,9 +130,9 @@ def test_sweep_csv_appends_flushes_and_resumes(tmp_path):
 # ------------------------------------------------------------------ 2-D maps
 def test_two_vary_options_give_a_map(tmp_path, capsys):
     out, png = tmp_path / 'map.csv', tmp_path / 'map.png'
-    assert _main('critical-force', *FRICTION, *STIFFNESS, *QUICK, '--jobs', '2', '--csv', out,
+    assert cli_main('critical-force', *FRICTION, *STIFFNESS, *QUICK, '--jobs', '2', '--csv', out,
                  '--plot', png) == 0
-    rows = _rows(out)
+    rows = csv_rows(out)
     with open(out, newline='') as fh:
         header = next(csv.reader(fh))
     assert header == ['tissue.friction', 'spring.stiffness', 'critical_P_d', 'crossed',
@@ -168,9 +144,9 @@ def test_two_vary_options_give_a_map(tmp_path, capsys):
     assert all(r['family'] in ('period-1', 'period-2', 'irregular', 'other') for r in rows)
     # the point (0.2, 50) of the map is the 1-D sweep's point 0.2 with k = 50
     one = tmp_path / 'one.csv'
-    assert _main('critical-force', '--vary', 'tissue.friction', '0.2', '0.2', '0.1', *QUICK,
+    assert cli_main('critical-force', '--vary', 'tissue.friction', '0.2', '0.2', '0.1', *QUICK,
                  '--set', 'spring.stiffness=50', '--jobs', '1', '--csv', one) == 0
-    r1 = _rows(one)[0]
+    r1 = csv_rows(one)[0]
     assert (r1['critical_P_d'], r1['label_before']) == (rows[2]['critical_P_d'],
                                                        rows[2]['label_before'])
     assert 0 < png.stat().st_size < 300_000
@@ -221,7 +197,7 @@ def test_ctrl_c_keeps_the_finished_points_and_says_how_to_resume(tmp_path):
                             stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 240
-        while not (out.exists() and len(_rows(out)) >= 1):
+        while not (out.exists() and len(csv_rows(out)) >= 1):
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.01)
         proc.send_signal(signal.SIGINT)
@@ -233,7 +209,7 @@ def test_ctrl_c_keeps_the_finished_points_and_says_how_to_resume(tmp_path):
     assert proc.returncode == 130, err
     assert 'Traceback' not in err and 'with --resume to complete it' in err
     kept = int(err.split('interrupted: ')[1].split()[0])
-    assert 1 <= kept < 8 and len(_rows(out)) == kept
+    assert 1 <= kept < 8 and len(csv_rows(out)) == kept
 
 
 
@@ -250,7 +226,7 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
                             stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 240
-        while not (killed.exists() and len(_rows(killed)) >= 2):   # wait on the file's state
+        while not (killed.exists() and len(csv_rows(killed)) >= 2):   # wait on the file's state
             assert proc.poll() is None, proc.stderr.read().decode()
             assert time.monotonic() < deadline, 'no two rows in 240 s'
             time.sleep(0.01)
@@ -259,15 +235,15 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
         proc.wait(timeout=60)
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
-    partial = _rows(killed)
+    partial = csv_rows(killed)
     assert 2 <= len(partial) < 8, 'the sweep was not interrupted'
-    assert _main(*argv, '--quiet', '--csv', killed, '--resume') == 0
+    assert cli_main(*argv, '--quiet', '--csv', killed, '--resume') == 0
     full = tmp_path / 'full.csv'
-    assert _main(*argv, '--quiet', '--csv', full) == 0
-    assert [float(r['value']) for r in _rows(full)] == pytest.approx([0.15 + 0.02 * i
+    assert cli_main(*argv, '--quiet', '--csv', full) == 0
+    assert [float(r['value']) for r in csv_rows(full)] == pytest.approx([0.15 + 0.02 * i
                                                                       for i in range(8)])
-    assert _strip_times(_rows(killed)) == _strip_times(_rows(full))
+    assert without_timing(csv_rows(killed)) == without_timing(csv_rows(full))
     # the points finished before the kill were kept, not run again
     kept = {r['value']: r['wall_s'] for r in partial}
-    assert all(r['wall_s'] == kept[r['value']] for r in _rows(killed) if r['value'] in kept)
-    assert all(math.isfinite(float(r['critical_P_d'])) for r in _rows(full))
+    assert all(r['wall_s'] == kept[r['value']] for r in csv_rows(killed) if r['value'] in kept)
+    assert all(math.isfinite(float(r['critical_P_d'])) for r in csv_rows(full))

@@ -1,47 +1,23 @@
 """Sweeps on a real Dask cluster (a ``LocalCluster`` of worker processes on 127.0.0.1):
 ``--scheduler local:N`` gives the process pool's results, and a worker killed mid-sweep
 does not lose the sweep (Dask runs its task again elsewhere)."""
-import csv
 import os
 import signal
 import threading
 import time
 
 import pytest
+from helpers import QUICK, cli_main, csv_rows, without_timing
 
 from capsule_ros.analysis.executors import Scheduler, open_executor
 from capsule_ros.analysis.tasks import Task, iter_sweep, run_sweep
 
-#: 60 periods per value, 1 mN steps; friction and stiffness do not enter the map
-QUICK = ['--pd-from', '0.015', '--pd-to', '0.04', '--pd-step', '0.001', '--periods', '60',
-         '--record', '10', '--quiet']
+#: friction and stiffness do not enter the map: one map for the module
 SWEEP = ['critical-force', '--vary', 'tissue.friction', '0.15', '0.25', '0.05',
          '--vary', 'spring.stiffness', '50', '70', '20']
 
 
-@pytest.fixture(scope='module', autouse=True)
-def _cache(tmp_path_factory):
-    old = os.environ.get('CAPSULE_ROS_CACHE')
-    os.environ['CAPSULE_ROS_CACHE'] = str(tmp_path_factory.mktemp('cache'))
-    yield
-    if old is None:
-        os.environ.pop('CAPSULE_ROS_CACHE', None)
-    else:
-        os.environ['CAPSULE_ROS_CACHE'] = old
-
-
-def _main(*args):
-    from capsule_ros.cli import main
-    return main([str(a) for a in args])
-
-
-def _rows(path):
-    with open(path, newline='') as fh:
-        return list(csv.DictReader(fh))
-
-
-def _results(path):
-    return [{k: v for k, v in r.items() if k not in ('wall_s', 'cpu_s')} for r in _rows(path)]
+pytestmark = pytest.mark.usefixtures('private_map_cache')
 
 
 def _pid():
@@ -55,20 +31,20 @@ def _fail(x):
 @pytest.fixture(scope='module')
 def pool_result(tmp_path_factory):
     out = tmp_path_factory.mktemp('pool') / 'pool.csv'
-    assert _main(*SWEEP, *QUICK, '--jobs', '2', '--csv', out) == 0
-    return _results(out)
+    assert cli_main(*SWEEP, *QUICK, '--jobs', '2', '--csv', out) == 0
+    return without_timing(csv_rows(out))
 
 
 def test_local_cluster_gives_the_process_pool_results(tmp_path, pool_result, capsys):
     out = tmp_path / 'dask.csv'
-    assert _main(*SWEEP, *QUICK, '--scheduler', 'local:2', '--csv', out) == 0
+    assert cli_main(*SWEEP, *QUICK, '--scheduler', 'local:2', '--csv', out) == 0
     assert 'local Dask cluster of 2 workers' in capsys.readouterr().err
-    assert _results(out) == pool_result and len(pool_result) == 6
+    assert without_timing(csv_rows(out)) == pool_result and len(pool_result) == 6
     # 1-D through the same cluster kind: the CSV header of the paper's curves is kept
     one = tmp_path / 'one.csv'
-    assert _main('critical-force', '--vary', 'tissue.friction', '0.15', '0.25', '0.05', *QUICK,
+    assert cli_main('critical-force', '--vary', 'tissue.friction', '0.15', '0.25', '0.05', *QUICK,
                  '--set', 'spring.stiffness=50', '--scheduler', 'local:2', '--csv', one) == 0
-    assert [(r['critical_P_d'], r['label_before']) for r in _rows(one)] == \
+    assert [(r['critical_P_d'], r['label_before']) for r in csv_rows(one)] == \
         [(r['critical_P_d'], r['label_before']) for r in pool_result[0::2]]
 
 
@@ -96,7 +72,7 @@ def test_a_killed_worker_does_not_lose_the_sweep(tmp_path):
         # 100 periods per value: long enough tasks that one is running when we kill
         argv = [*SWEEP, *QUICK, '--periods', '100', '--pd-step', '0.0005',
                 '--scheduler', cluster.scheduler_address, '--csv', out]
-        runner = threading.Thread(target=lambda: code.append(_main(*argv)))
+        runner = threading.Thread(target=lambda: code.append(cli_main(*argv)))
         runner.start()
         try:
             deadline = time.monotonic() + 120
@@ -115,11 +91,11 @@ def test_a_killed_worker_does_not_lose_the_sweep(tmp_path):
         assert not runner.is_alive() and code == [0]
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)                           # the worker really died
-    rows = _rows(out)
+    rows = csv_rows(out)
     assert len(rows) == 6 and all(r['error'] == '' and r['crossed'] == '1' for r in rows)
     pool = tmp_path / 'pool.csv'
-    assert _main(*argv[:-4], '--jobs', '2', '--csv', pool) == 0
-    assert _results(out) == _results(pool)
+    assert cli_main(*argv[:-4], '--jobs', '2', '--csv', pool) == 0
+    assert without_timing(csv_rows(out)) == without_timing(csv_rows(pool))
 
 
 def test_open_executor_closes_its_local_cluster():
@@ -133,11 +109,11 @@ def test_open_executor_closes_its_local_cluster():
 def test_bifurcation_runs_its_continuation_on_the_cluster(tmp_path):
     argv = ['bifurcation', '--set', 'folds.height=[0.0013]', '--from', '0.018', '--to', '0.03',
             '--step', '0.0005', '--periods', '100', '--quiet']
-    assert _main(*argv, '--csv', tmp_path / 'here.csv') == 0
-    assert _main(*argv, '--scheduler', 'local:1', '--csv', tmp_path / 'there.csv',
+    assert cli_main(*argv, '--csv', tmp_path / 'here.csv') == 0
+    assert cli_main(*argv, '--scheduler', 'local:1', '--csv', tmp_path / 'there.csv',
                  '--crossing-plot', tmp_path / 'x.png') == 0
     assert (tmp_path / 'here.csv').read_bytes() == (tmp_path / 'there.csv').read_bytes()
-    assert _rows(tmp_path / 'here.csv')[-1]['crossed'] == '1'
+    assert csv_rows(tmp_path / 'here.csv')[-1]['crossed'] == '1'
     assert (tmp_path / 'x.png').stat().st_size > 1000   # drawn from the returned end states
 
 
@@ -174,9 +150,9 @@ def test_a_cluster_started_with_the_dask_commands(tmp_path):
         client_cache = tmp_path / 'client-cache'
         os.environ['CAPSULE_ROS_CACHE'] = str(client_cache)   # the module fixture restores it
         out = tmp_path / 'ext.csv'
-        assert _main('critical-force', '--vary', 'folds.height', '0.001', '0.0015', '0.00025',
+        assert cli_main('critical-force', '--vary', 'folds.height', '0.001', '0.0015', '0.00025',
                      *QUICK, '--scheduler', address, '--csv', out) == 0
-        rows = _rows(out)
+        rows = csv_rows(out)
         assert len(rows) == 3 and all(r['error'] == '' and r['crossed'] == '1' for r in rows)
         assert len(list((tmp_path / 'worker-cache' / 'maps').glob('*.npz'))) == 3
         assert not client_cache.exists()

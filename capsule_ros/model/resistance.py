@@ -85,6 +85,13 @@ class ResistanceMap:
 
 #: default grid step of a map [m]: 10 um, far below the fold and capsule scales (mm)
 DEFAULT_STEP = 1e-5
+#: the residual of eq. (27) below which a tabulated pose is an equilibrium
+CONVERGED_RESIDUAL = 1e-6
+#: a map with more positions than this fraction without an equilibrium is refused: the dynamics
+#: would run on forces that balance nothing (seen for folds far steeper than the paper's, e.g.
+#: h = 0.8 R over w = 0.01 R, where the capsule pitches beyond ~60 degrees); isolated misses
+#: below it are left to the interpolation
+MAX_UNCONVERGED = 0.02
 
 
 def influence_range(params, margin: float = 0.2e-3) -> tuple[float, float]:
@@ -130,5 +137,23 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
     poses = solver.follow(xs, hits)
     cols = {name: np.array([getattr(p, name) for p in poses]) for name in COLUMNS}
     residual = np.array([p.residual if p.converged else max(p.residual, 1.0) for p in poses])
+    _refuse_unconverged(params, xs, residual)
     return ResistanceMap(x0=float(lo), dx=float(step), residual=residual, flat=flat_row,
                          model=model, **cols)
+
+
+def _refuse_unconverged(params, xs: np.ndarray, residual: np.ndarray) -> None:
+    """ParameterError naming the positions and the fold where eq. (27) has no solution, if more
+    than :data:`MAX_UNCONVERGED` of the map has none."""
+    bad = residual > CONVERGED_RESIDUAL
+    if bad.mean() <= MAX_UNCONVERGED:
+        return
+    from .params import ParameterError
+    a, b = float(xs[bad].min()), float(xs[bad].max())
+    mid = 0.5 * (a + b)
+    k, fold = min(enumerate(params.folds), key=lambda kf: abs(kf[1].x_b - mid))
+    raise ParameterError(
+        f'no equilibrium of eq. (27) at {bad.mean():.1%} of the map (x_c in [{a:.6g}, {b:.6g}] m), '
+        f'near fold {k} (folds.height {fold.h:.6g} m, folds.half_width {fold.w:.6g} m) with capsule.radius '
+        f'{params.R:.6g} m and capsule.length {params.L:.6g} m: the fold is too steep for this capsule '
+        f'(lower it or widen it)')
