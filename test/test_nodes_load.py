@@ -171,7 +171,9 @@ def test_a_recorder_that_cannot_keep_up(tmp_path, probe, policy):
         assert 'capsule_recorder cannot keep up' in sim.output(), sim.output()
         assert stats['waited'] > 1.0, sim.output()   # (then it catches up: absolute deadlines)
     else:
-        assert stats['waited'] == 0.0 and stats['overruns'] == 0 and stats['rtf'] <= 1.02, stats
+        # the policy: never a wait for the recorder, never ahead of real time (an overrun -- the
+        # process itself starved > 2 s on a loaded machine -- is not the policy's to prevent)
+        assert stats['waited'] == 0.0 and stats['rtf'] <= 1.02, stats
         assert '/capsule/state ' in losses.group(2), losses.group(0)
         state = _bag_by_topic(bag)['/capsule/state']
         assert len(state) + int(re.search(r'/capsule/state (\d+)', losses.group(2)).group(1)) >= stats['ticks'] - 1

@@ -226,3 +226,15 @@ def test_launcher_refuses_unknown_set_and_picks_a_domain(capsys):
     assert 'no.such' in capsys.readouterr().err
     d = launcher.pick_domain_id(10, 101)
     assert 10 <= d <= 101
+
+
+def test_force_schedule_refuses_a_foreign_clock():
+    """A stamp more than MAX_AHEAD_NS ahead (2^31 - 1 s, a wall-clock stamp) leaves the horizon."""
+    from capsule_ros.sim.force_schedule import MAX_AHEAD_NS, ForceSchedule
+    s = ForceSchedule()
+    assert s.receive(0, 0.02, 0) == 'ok' and s.horizon_ns == 0
+    assert s.receive((2**31 - 1) * 1_000_000_000, 0.01, 0) == 'foreign'
+    assert s.receive(1_765_000_000 * 1_000_000_000, 0.01, 5_000_000) == 'foreign'
+    assert s.horizon_ns == 0 and s.foreign_count == 2 and s.value_at(10**18) == 0.02
+    assert s.receive(MAX_AHEAD_NS, 0.0, 0) == 'ok'          # the bound itself is a legal stamp
+    assert s.horizon_ns == MAX_AHEAD_NS

@@ -1,6 +1,6 @@
 """Coil driver node: the square-wave excitation force of eq. (28) on ``coil/force``.
 
-The node runs on simulation time (``use_sim_time`` true unless set) and
+The node runs on simulation time (``use_sim_time`` is always true; false is refused) and
 publishes the *edges* of the wave ahead of time: each ``coil/force`` message
 (geometry_msgs/WrenchStamped, ``force.x`` = ``F_e`` in N) says "``F_e`` holds
 from ``header.stamp`` on".  Messages go out in stamp order, at most
@@ -25,7 +25,7 @@ import time
 from typing import Any
 
 from ._common import finite_float, ns_to_time, prepare_environment, run_node
-from .params import declare
+from .params import declare, warn_unknown_overrides
 
 prepare_environment()
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -42,6 +42,11 @@ from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, che
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
 
+#: wall seconds at sim time 0 after which the wave is sent again from 0 (see _pump)
+ZERO_RESEND = 0.5
+#: why the driver runs on simulation time only
+SIM_TIME_ONLY = ('use_sim_time must be true: the edges of the wave are stamped in simulation time '
+                 '(/clock), which the simulator\'s handshake (coil_sync) reads')
 
 
 class CoilDriver(Node):
@@ -49,8 +54,10 @@ class CoilDriver(Node):
 
     def __init__(self) -> None:
         super().__init__(COIL_DRIVER_NODE)
-        if 'use_sim_time' not in getattr(self, '_parameter_overrides', {}):
-            self.set_parameters([Parameter('use_sim_time', value=True)])
+        if not self.get_parameter('use_sim_time').value and \
+                'use_sim_time' in getattr(self, '_parameter_overrides', {}):
+            raise ValueError(f'{COIL_DRIVER_NODE}: {SIM_TIME_ONLY}')
+        self.set_parameters([Parameter('use_sim_time', value=True)])
         self.exit_code = 0
         self.add_on_set_parameters_callback(self._validate)
         amp = declare(self, 'amplitude', 0.0, 'P_d of eq. (28) [N], >= 0', lo=0.0, hi=MAX_AMPLITUDE)
@@ -68,6 +75,7 @@ class CoilDriver(Node):
                                       'wait until this node subscribes coil/force (empty: any subscriber)')
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
+        warn_unknown_overrides(self)
         # deeper than the default 10: a recorder that falls behind by a window still gets every edge
         self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, 100)
         self.msg = WrenchStamped()
@@ -79,6 +87,8 @@ class CoilDriver(Node):
         self.matched = False
         self._last_match_check = 0.0
         self.last_now: int | None = None
+        self.tick_ns = 1   # the simulator's tick period as seen on /clock [ns]
+        self._at_zero_since: float | None = None
         self.sent = 0
         self.timer = self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -99,6 +109,9 @@ class CoilDriver(Node):
 
     def _validate(self, params: list[Any]) -> Any:
         for p in params:
+            if p.name == 'use_sim_time' and p.value is not True:
+                self.get_logger().warning(f'parameter use_sim_time: refused value {p.value!r}')
+                return SetParametersResult(successful=False, reason=SIM_TIME_ONLY)
             if p.name in ('amplitude', 'frequency', 'duty_cycle'):
                 try:
                     check_value(p.name, p.value)
@@ -144,6 +157,19 @@ class CoilDriver(Node):
             self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
             self.schedule.restart(now)
             self.matched = False
+        elif self.last_now is not None and now > self.last_now:
+            self.tick_ns = now - self.last_now   # the simulator's tick period, or more (clocks skipped)
+        if now == 0 and self.matched:
+            # a simulator reset to t = 0 waits for an edge stamped 0; after back-to-back resets the
+            # clock never went back (0 -> 0), so re-send from 0 while time stays there
+            wall = time.monotonic()
+            if self._at_zero_since is None:
+                self._at_zero_since = wall
+            elif wall - self._at_zero_since > ZERO_RESEND:
+                self._at_zero_since = wall
+                self.schedule.restart(0)
+        else:
+            self._at_zero_since = None
         self.last_now = now
         if not self.matched:
             wall = time.monotonic()
@@ -153,7 +179,7 @@ class CoilDriver(Node):
             self.matched = self._simulator_listening()
             if not self.matched:
                 return
-        for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead):
+        for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead, self.tick_ns):
             ns_to_time(t_ns, self.msg.header.stamp)
             self.msg.wrench.force.x = value
             self.pub.publish(self.msg)

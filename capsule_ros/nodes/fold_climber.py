@@ -11,7 +11,7 @@ import math
 from dataclasses import fields
 
 from ._common import prepare_environment, run_node
-from .params import declare
+from .params import declare, warn_unknown_overrides
 
 prepare_environment()
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
@@ -61,6 +61,7 @@ class FoldClimberNode(Node):
         self.create_subscription(WrenchStamped, RESISTING_FORCE, self._on_force, 10)
         self.add_on_set_parameters_callback(self._on_set)
         self.create_timer(0.1, self._republish)
+        warn_unknown_overrides(self)
         self.get_logger().info(f'fold_climber: {self.logic.s}')
 
     def _on_set(self, params) -> SetParametersResult:

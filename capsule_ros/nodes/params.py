@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from typing import Any, Callable
 
-__all__ = ['declare']
+__all__ = ['declare', 'warn_unknown_overrides']
 
 _NUMERIC = '_capsule_float_parameters'
 
@@ -135,3 +135,21 @@ def _undeclare(node: Any, name: str) -> None:
 def _reason(exc: Exception) -> str:
     text = str(exc).strip() or type(exc).__name__
     return text
+
+
+def warn_unknown_overrides(node: Any) -> list[str]:
+    """Name, once each, every start-up value (``-p``, ``--params-file``) that is no parameter of
+    ``node``: rclpy ignores them silently, so a typo (``amplitdue``) would look like a setting.
+
+    The physical parameters are exempt: a parameters file gives them to every node (``/**``).
+    Returns the names warned about.
+    """
+    from ..model.params import FOLD_KEYS, PARAMETER_SPECS
+
+    shared = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    unknown = sorted(n for n in overrides if n not in shared and not node.has_parameter(n))
+    for name in unknown:
+        node.get_logger().warning(f"unknown parameter '{name}' ignored: {node.get_name()} has no such "
+                                  f"parameter (ros2 param list {node.get_fully_qualified_name()} shows them)")
+    return unknown

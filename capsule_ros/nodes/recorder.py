@@ -60,7 +60,7 @@ from capsule_ros.bag import (BagExistsError, BagWriteError, MessageDefinitionErr
 from capsule_ros.bag.qos import qos_for_offers
 from capsule_ros.nodes._common import run_node, side_node
 from capsule_ros.nodes._subscriptions import message_class
-from capsule_ros.nodes.params import declare
+from capsule_ros.nodes.params import declare, warn_unknown_overrides
 from capsule_ros.sim import contract
 
 __all__ = ['Recorder', 'main', 'default_output_path']
@@ -149,6 +149,7 @@ class Recorder(Node):
         self.create_service(Trigger, '~/split', self._srv_split)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        warn_unknown_overrides(self)
         self._discovery_timer = self.create_timer(self._discovery_period, self._discover)
         self._flush_timer = self.create_timer(self._flush_period, self._flush)
         self._progress_timer = None

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from ._common import prepare_environment, run_node
-from .params import declare
+from .params import declare, warn_unknown_overrides
 from ..sim.contract import CLOCK, REPLAY_NODE
 
 prepare_environment()
@@ -165,6 +165,7 @@ class Replay(Node):
         self._anchor_wall = 0
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._applied)
+        warn_unknown_overrides(self)
         self.create_service(Trigger, '~/pause', self._srv_pause)
         self.create_service(Trigger, '~/resume', self._srv_resume)
         self._thread = threading.Thread(target=self._run, name='replay', daemon=True)

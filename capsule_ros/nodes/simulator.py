@@ -30,7 +30,7 @@ from typing import Any
 
 from ._common import (finite_float, ns_to_time, prepare_environment, process_age, run_node, side_node,
                       stamp_ns)
-from .params import declare
+from .params import declare, warn_unknown_overrides
 
 prepare_environment()
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
@@ -49,6 +49,7 @@ from ..model.params import FOLD_KEYS, PARAMETER_SPECS, TABLE1, CapsuleParams, Pa
 from ..sim import contract  # noqa: E402
 from ..sim.contract import DERIV_INDEX, EVENT_VALUES, STATE_NAMES  # noqa: E402
 from ..sim.engine import NS, Chunk, SimCore, event_name, load_map  # noqa: E402
+from ..sim.force_schedule import MAX_AHEAD_NS  # noqa: E402
 from ..sim.pacing import POLICIES, WAIT  # noqa: E402
 from ..sim.run_settings import MAX_RATE, MIN_RATE, MIN_RTF, RANGES  # noqa: E402
 from ..sim.runner import Settings, SimRunner  # noqa: E402
@@ -132,6 +133,7 @@ class Simulator(Node):
         self.runner = SimRunner(core, self, settings, clock_max_ns=-1 if self.wait_recorder else 0)
         self.runner.on_startup = self._report_startup
         self.add_post_set_parameters_callback(self._applied)
+        warn_unknown_overrides(self)
         self.runner.start()
 
     # ------------------------------------------------------------------ parameters
@@ -326,7 +328,13 @@ class Simulator(Node):
                                       f'(stamp {stamp * 1e-9:.9f} s): must be finite, |F_e| <= 1000 N')
             return
         status = self.runner.receive_force(stamp, value)
-        if status == 'late':
+        if status == 'foreign':
+            self.get_logger().warning(
+                f'coil/force: refused stamp {stamp * 1e-9:.9f} s, more than {MAX_AHEAD_NS // NS} s ahead of the '
+                f'simulation time {self.runner.core.t_ns * 1e-9:.9f} s (another clock? the coil driver runs '
+                f'on use_sim_time true); {self.runner.schedule.foreign_count} refused so far',
+                throttle_duration_sec=1.0)
+        elif status == 'late':
             n = self.runner.schedule.late_count
             if n == 1 or time.monotonic() - self._late_logged > 1.0:
                 self._late_logged = time.monotonic()

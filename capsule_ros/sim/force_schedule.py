@@ -12,7 +12,13 @@ import bisect
 
 import numpy as np
 
-__all__ = ['ForceSchedule']
+__all__ = ['ForceSchedule', 'MAX_AHEAD_NS']
+
+#: a stamp further than this ahead of the simulation time is from another clock (a wall-clock or
+#: foreign publisher, a stamp of 2^31 - 1 s): taken, it would move the handshake horizon so far
+#: that the simulation runs on without its driver.  The coil driver is never this far ahead (its
+#: next edge is at most one period, 1000 s at the lowest frequency, or ``lookahead`` <= 100 s away).
+MAX_AHEAD_NS = 3600 * 1_000_000_000
 
 
 class ForceSchedule:
@@ -26,6 +32,7 @@ class ForceSchedule:
     def __init__(self) -> None:
         self.reset(epoch_ns=None)
         self.late_count = 0
+        self.foreign_count = 0
 
     def reset(self, epoch_ns: int | None) -> None:
         self.times: list[int] = []
@@ -34,7 +41,12 @@ class ForceSchedule:
         self.epoch_ns = epoch_ns  # None: accept everything
 
     def receive(self, stamp_ns: int, value: float, now_ns: int) -> str:
-        """Add one message; returns 'ok', 'late' (stamp before now: applied at now) or 'ignored'."""
+        """Add one message; returns 'ok', 'late' (stamp before now: applied at now), 'ignored'
+        (before the epoch message after a reset) or 'foreign' (more than :data:`MAX_AHEAD_NS` ahead:
+        refused)."""
+        if stamp_ns > now_ns + MAX_AHEAD_NS:
+            self.foreign_count += 1
+            return 'foreign'
         if self.epoch_ns is not None:
             if stamp_ns != self.epoch_ns:
                 return 'ignored'

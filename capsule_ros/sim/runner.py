@@ -32,6 +32,9 @@ __all__ = ['Port', 'SimRunner', 'Settings', 'FORCE_CHANGE', 'MAX_LATENESS', 'PRO
 MAX_LATENESS = 2.0
 #: wall seconds without new capsule_recorder/progress while waiting, after which it is not waited for
 PROGRESS_STALE = 5.0
+#: wall seconds blocked at an edge between two ticks after which /clock says how far the run got
+#: (off the tick grid): a driver that waits for the clock to pass its last edge can then go on
+STALLED_CLOCK_AFTER = 0.2
 #: EventKind.FORCE_CHANGE (checked against the model in the tests); edges are on coil/force
 FORCE_CHANGE = 8
 
@@ -409,6 +412,8 @@ class SimRunner:
         if since is None:
             since = now
             self.handshake_waits += 1
+        if now - since > STALLED_CLOCK_AFTER and self.published_ns >= 0 and self.core.t_ns > self.clock_max_ns:
+            self.publish_clock(self.core.t_ns)   # integrated to an edge between two ticks
         at_zero = self.published_ns < 0 and not self.settings.wait_recorder
         if at_zero and now - last_repeat > 0.1 or now - since > 1.0 and now - last_repeat > 1.0:
             last_repeat = now
@@ -448,7 +453,8 @@ class SimRunner:
             lines.append(
                 f'published {self.ticks_published} ticks, t = {t:.6f} s in {wall:.3f} s wall '
                 f'(mean real-time factor {t / wall if wall > 0 else 0.0:.3f}), x_c = {self.core.state.x_c:.6g} m, '
-                f'late coil/force messages: {self.schedule.late_count}, handshake waits: {self.handshake_waits}, '
+                f'late coil/force messages: {self.schedule.late_count}, foreign stamps refused: '
+                f'{self.schedule.foreign_count}, handshake waits: {self.handshake_waits}, '
                 f'real-time overruns: {self.pacer.overruns}, waited for the recorder {waited:.3f} s '
                 f'({100 * waited / wall if wall > 0 else 0.0:.0f} % of the wall time)')
         if self.pacer.lateness:

@@ -104,15 +104,22 @@ class WaveSchedule:
         self.published.append(t)
         return t, value
 
-    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int) -> list[tuple[int, float]]:
-        """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``."""
+    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int, tick_ns: int = 1) -> list[tuple[int, float]]:
+        """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``.
+
+        And always one stamp at least ``tick_ns`` (the simulator's tick period, as the driver sees
+        it on /clock) after ``now``: a simulator that integrated up to an edge between two ticks
+        publishes no tick (so no newer /clock) until it knows F_e up to the next tick.  With a
+        lookahead shorter than a tick, "one stamp after now" deadlocked there.
+        """
         self.published = [s for s in self.published if s > now_ns]
         if now_ns > self.next_ns:  # fell behind (late start, no handshake): restart at now
             self.restart(now_ns)
         out: list[tuple[int, float]] = []
         while self.next_ns <= now_ns + lookahead_ns and len(self.published) < max_ahead:
             out.append(self._emit())
-        # always keep at least one message ahead of now, or a waiting simulator stalls
-        while not any(s > now_ns for s in self.published) and len(self.published) < max_ahead + 1:
+        # always keep a message at the next tick or beyond, or a waiting simulator stalls
+        need = now_ns + max(int(tick_ns), 1)
+        while not any(s >= need for s in self.published) and len(self.published) < max_ahead + 1:
             out.append(self._emit())
         return out
