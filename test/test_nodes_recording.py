@@ -56,7 +56,11 @@ def test_launcher_recording_has_every_published_message(tmp_path):
     assert np.array_equal([_ns(m) for m in state], TICKS), 'every tick, in order, none lost'
     assert np.array_equal([_ns(m) for m in msgs['/capsule/pose']], TICKS)
     assert np.array_equal([_ns(m) for m in msgs['/capsule/resisting_force']], TICKS)
-    assert set(_ns(m) for m in msgs['/clock']) == set(TICKS.tolist())
+    clocks = set(_ns(m) for m in msgs['/clock'])
+    assert set(TICKS.tolist()) <= clocks
+    # a /clock off the grid only while blocked at an edge between ticks (a driver 0.2 s late)
+    assert all(TICKS[0] < t < TICKS[-1] and t % 25_000_000 == 0          # an edge of the 20 Hz wave
+               for t in clocks - set(TICKS.tolist())), sorted(clocks - set(TICKS.tolist()))
     assert len(msgs['/capsule/pitch']) == published
 
     # offline replay: same parameters, same map, the square wave of eq. (28) (25 mN, 20 Hz, D = 0.5)

@@ -1,0 +1,184 @@
+"""Property-based fuzzing (hypothesis) of every input of the simulator and the coil driver over real
+DDS (issue 13): the coil topics, coil/force (every field, stamps 0 to 2^31 - 1 s), every declared
+parameter with values of every ROS type, and the services, in random interleavings.
+
+Properties, after every example: both processes alive and answering; a refused parameter keeps
+its old value and says why; an accepted one reads back as set.  After all examples: nothing
+non-finite was ever published on capsule/state, and after a reset the run advances again.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from conftest import Probe, start_node, stamp_ns, wait_until
+
+from capsule_ros.sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,
+                                      COIL_FREQUENCY, SIMULATOR_NODE, STATE)
+
+S = 1_000_000_000
+#: the simulator's settings that are not physics
+RUN_SETTINGS = ('real_time_factor', 'publish_rate', 'coil_sync', 'recorder_lead', 'backpressure',
+                'realtime_priority', 'marker_rate', 'initial_position')
+#: floats a hostile publisher sends: anything, and the edges of the float range on purpose
+FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                   st.sampled_from([0.0, -0.0, 5e-324, -5e-324, 1e-308, 1e308, -1e308, 1e-3, 0.02, 1.0,
+                                    20.0, 999.0, 1000.0, 1001.0]))
+#: a value of any ROS parameter type
+ANY_VALUE = st.one_of(st.booleans(), st.integers(-2**63, 2**63 - 1), FLOATS, st.text(max_size=12),
+                      st.lists(FLOATS, max_size=4), st.lists(st.integers(-10, 10), max_size=4),
+                      st.lists(st.text(max_size=4), max_size=3), st.lists(st.booleans(), max_size=3))
+STAMP_SEC = st.one_of(st.integers(0, 2**31 - 1), st.sampled_from([0, 1, 2**31 - 1]))
+NSEC = st.integers(0, 999_999_999)
+
+ACTION = st.one_of(
+    st.tuples(st.just('topic'), st.sampled_from([COIL_AMPLITUDE, COIL_FREQUENCY, COIL_DUTY_CYCLE]), FLOATS),
+    st.tuples(st.just('force'), st.tuples(STAMP_SEC, NSEC, FLOATS, FLOATS, FLOATS)),
+    st.tuples(st.just('param'), st.sampled_from([SIMULATOR_NODE, COIL_DRIVER_NODE]), st.integers(0, 10**6),
+              ANY_VALUE),
+    st.tuples(st.just('service'), st.sampled_from(['pause', 'resume', 'step', 'reset'])),
+    # a value inside the declared range of a floating-point parameter (accepted unless a
+    # cross-check of the model refuses the whole set)
+    st.tuples(st.just('ranged'), st.sampled_from([SIMULATOR_NODE, COIL_DRIVER_NODE]), st.integers(0, 10**6),
+              st.floats(0.0, 1.0)),
+)
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    from sensor_msgs.msg import JointState
+    from rosgraph_msgs.msg import Clock
+    logs = tmp_path_factory.mktemp('fuzz')
+    probe = Probe('fuzz_probe')
+    procs = []
+    try:
+        state = probe.collect(STATE, JointState, keep=lambda m: all(math.isfinite(v) for v in m.position))
+        clock = probe.collect(CLOCK, Clock, keep=stamp_ns)
+        procs.append(start_node('simulator', log_dir=logs, params={'real_time_factor': 1.0}))
+        procs.append(start_node('coil_driver', log_dir=logs, params={'amplitude': 0.02}))
+        probe.wait_for_node(SIMULATOR_NODE, timeout=60)
+        probe.wait_for_node(COIL_DRIVER_NODE, timeout=60)
+        clock.wait_for(lambda c: c and c[-1] > S // 10, 90, 'the run started')
+        from rcl_interfaces.srv import ListParameters
+        names = {node: sorted(probe.call(ListParameters, f'/{node}/list_parameters').result.names)
+                 for node in (SIMULATOR_NODE, COIL_DRIVER_NODE)}
+        initial = {node: dict(zip(ns, probe.get_parameters(node, ns))) for node, ns in names.items()}
+        from rcl_interfaces.srv import DescribeParameters
+        ranges = {}
+        for node, ns in names.items():
+            descs = probe.call(DescribeParameters, f'/{node}/describe_parameters',
+                               DescribeParameters.Request(names=ns)).descriptors
+            ranges[node] = {d.name: (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value)
+                            for d in descs if d.floating_point_range and d.name != 'end_time'}
+        # not fuzzed: end_time ends the run (and the process) by design; the simulator's
+        # use_sim_time true would make it wait for a clock of its own
+        names[SIMULATOR_NODE] = [n for n in names[SIMULATOR_NODE] if n not in ('end_time', 'use_sim_time')]
+        yield {'probe': probe, 'procs': procs, 'state': state, 'clock': clock, 'names': names, 'initial': initial,
+               'ranges': ranges,
+               'pubs': {}, 'counts': {'actions': 0, 'refused': 0, 'accepted': 0}}
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        probe.close()
+
+
+def _publisher(rig, topic, msg_type):
+    pubs = rig['pubs']
+    if topic not in pubs:
+        pubs[topic] = rig['probe'].publisher(topic, msg_type)
+    return pubs[topic]
+
+
+def _act(rig, action) -> None:
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import Float64
+    from std_srvs.srv import SetBool, Trigger
+    probe = rig['probe']
+    kind = action[0]
+    if kind == 'topic':
+        _, topic, value = action
+        _publisher(rig, topic, Float64).publish(Float64(data=value))
+    elif kind == 'force':
+        sec, nsec, fx, fz, ty = action[1]
+        m = WrenchStamped()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.wrench.force.x, m.wrench.force.z, m.wrench.torque.y = fx, fz, ty
+        _publisher(rig, COIL_FORCE, WrenchStamped).publish(m)
+    elif kind in ('param', 'ranged'):
+        _, node, pick, value = action
+        if kind == 'ranged':
+            ranged = sorted(rig['ranges'][node])
+            name = ranged[pick % len(ranged)]
+            lo, hi = rig['ranges'][node][name]
+            value = lo + value * (hi - lo)
+        else:
+            names = rig['names'][node]
+            name = names[pick % len(names)]
+        (before,) = probe.get_parameters(node, [name])
+        (res,) = probe.set_parameters(node, {name: value})
+        (after,) = probe.get_parameters(node, [name])
+        if res.successful:
+            rig['counts']['accepted'] += 1
+            event(f'accepted {name}')
+            expect = float(value) if isinstance(before, float) and isinstance(value, int) \
+                and not isinstance(value, bool) else value
+            assert _same(after, expect), (node, name, value, after)
+        else:
+            rig['counts']['refused'] += 1
+            assert res.reason, (node, name, value)
+            assert _same(after, before), (node, name, value, before, after)
+    else:
+        service = action[1]
+        if service in ('pause', 'resume'):
+            res = probe.call(SetBool, f'/{SIMULATOR_NODE}/pause', SetBool.Request(data=service == 'pause'))
+        else:
+            res = probe.call(Trigger, f'/{SIMULATOR_NODE}/{service}')
+        assert res.message, service
+    rig['counts']['actions'] += 1
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(actions=st.lists(ACTION, min_size=1, max_size=8))
+def test_random_inputs_over_dds(rig, actions):
+    for action in actions:
+        _act(rig, action)
+    for p in rig['procs']:
+        assert p.alive(), p.output()[-3000:]
+    # both still answer
+    rig['probe'].get_parameters(SIMULATOR_NODE, ['publish_rate'])
+    rig['probe'].get_parameters(COIL_DRIVER_NODE, ['amplitude'])
+
+
+def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
+    from std_srvs.srv import SetBool, Trigger
+    probe, clock, state = rig['probe'], rig['clock'], rig['state']
+    assert rig['counts']['actions'] >= 60 and rig['counts']['accepted'] >= 10, rig['counts']
+    # the run settings back to the start (an accepted 1e-3 real-time factor or a driver waiting for
+    # another simulator_node would be obeyed); the physical parameters stay as the fuzzing left them
+    for node, values in rig['initial'].items():
+        now = dict(zip(values, probe.get_parameters(node, list(values))))
+        changed = {k: v for k, v in values.items() if not _same(now[k], v) and
+                   (node == COIL_DRIVER_NODE or k in RUN_SETTINGS)}
+        for k, v in changed.items():
+            (res,) = probe.set_parameters(node, {k: v})
+            assert res.successful, (node, k, v, res.reason)
+    probe.call(SetBool, f'/{SIMULATOR_NODE}/pause', SetBool.Request(data=False))
+    assert probe.call(Trigger, f'/{SIMULATOR_NODE}/reset').success
+    n = len(clock)
+    wait_until(lambda: any(t > S // 5 for t in clock.snapshot()[n:]), 120, 'the run past 0.2 s after a reset')
+    assert all(state.snapshot()), 'a non-finite value on capsule/state'
+    for p in rig['procs']:
+        assert p.alive()
+    print('fuzz counts', rig['counts'])
