@@ -48,7 +48,7 @@ def sim_stats(text: str) -> dict[str, float]:
     m = STATS.search(text)
     if not m:
         raise RuntimeError(f'no statistics line:\n{text[-2000:]}')
-    n, t, wall, rtf, _, _ = m.groups()
+    n, t, wall, rtf = m.groups()[:4]
     return {'ticks': int(n), 'sim_time': float(t), 'wall': float(wall), 'rtf': float(rtf)}
 
 

@@ -230,7 +230,8 @@ def _folds_key(params: CapsuleParams) -> tuple:
 
 class MarkerPublisher:
     """The markers of a node (the simulator): declares ``marker_rate`` and ``marker_force_scale``,
-    publishes ``capsule/markers`` from :meth:`publish` (call it every tick) and ``intestine/folds``."""
+    publishes ``capsule/markers`` from :meth:`publish` (call it every tick; made only while someone
+    subscribes) and ``intestine/folds``."""
 
     def __init__(self, node: Any, params: CapsuleParams, x_start: float = 0.0) -> None:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -250,15 +251,17 @@ class MarkerPublisher:
         self.template = MarkerTemplate(params, self.x_start)
         self._last_ns = 0
         self.published = 0
+        self.skipped = 0    #: due while nobody subscribed: not made
         self.busy_s = 0.0   #: wall time spent making and publishing capsule/markers
         node.add_post_set_parameters_callback(self._on_params)
         self.publish_folds()
         atexit.register(self._report)
 
     def _report(self) -> None:
-        if self.published:
+        if self.published or self.skipped:
+            each = self.busy_s / self.published * 1e6 if self.published else 0.0
             print(f'[capsule_markers] published {self.published} capsule/markers in {self.busy_s * 1e3:.1f} ms '
-                  f'({self.busy_s / self.published * 1e6:.1f} us each)', file=sys.stderr, flush=True)
+                  f'({each:.1f} us each); {self.skipped} not made (no subscriber)', file=sys.stderr, flush=True)
 
     def _on_params(self, params: list[Any]) -> None:
         for p in params:
@@ -283,6 +286,9 @@ class MarkerPublisher:
         """``capsule/markers`` for the tick at ``t_ns`` (state ``row``) if one is due."""
         self._last_ns = t_ns
         if not self.limiter.due(t_ns):
+            return False
+        if self.pub.get_subscription_count() == 0:   # nobody looks (or records): no cost
+            self.skipped += 1
             return False
         t0 = time.perf_counter()
         self.pub.publish(self.template.pack(t_ns, row, self.force_scale))
