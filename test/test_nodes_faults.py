@@ -129,3 +129,21 @@ def test_a_foreign_stamp_does_not_defeat_the_handshake(launch, probe):
     # the warning comes after 3 s of waiting: at real time a defeated handshake never waits
     wait_until(lambda: 'waiting for coil/force beyond' in sim.output(), 60, 'the simulator holding')
     assert sim.alive()
+
+
+def test_sigint_while_the_simulator_runs_always_exits_0(launch, probe):
+    """SIGINT to the coil driver and the fold climber while a simulator floods them (as fast as
+    possible): exit 0 every time (it was 1 in 9 runs: rclpy's take raising during shutdown)."""
+    from geometry_msgs.msg import PoseStamped
+    pose = probe.collect('capsule/pose', PoseStamped, keep=stamp_ns)
+    sim = launch('simulator', params={'real_time_factor': 0.0})
+    codes = []
+    for cycle in range(6):
+        drv = launch('coil_driver', params={'amplitude': 0.02})
+        climber = launch('fold_climber')
+        n = len(pose)
+        pose.wait_for(lambda items: len(items) > n + 500, 120, f'the flood, cycle {cycle}')
+        wait_until(lambda: 'fold_climber:' in climber.output(), 60, 'the climber up')
+        codes.append((drv.stop(), climber.stop()))
+        assert sim.alive()
+    assert codes == [(0, 0)] * 6, codes

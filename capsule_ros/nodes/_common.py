@@ -66,7 +66,9 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
         code = int(getattr(node, 'exit_code', 0) or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, 'exit_code', 0) or 0)
-    except RCLError:  # the context was shut down (signal) while the executor was waiting
+    except (RCLError, RuntimeError):
+        # the context was shut down (a signal) while the executor was waiting, or while it took a
+        # message (rclpy: "Unable to convert call argument '0' to Python object"): a clean exit
         if rclpy.ok():
             raise
         code = int(getattr(node, 'exit_code', 0) or 0)

@@ -198,7 +198,7 @@ class CoilDriver(Node):
         while self.context.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)
-            except (ExternalShutdownException, RCLError):
+            except (ExternalShutdownException, RCLError, RuntimeError):   # shut down mid-take: clean
                 if self.context.ok():
                     raise
                 break
