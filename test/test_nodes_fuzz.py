@@ -1,10 +1,12 @@
-"""Property-based fuzzing (hypothesis) of every input of the simulator and the coil driver over real
-DDS (issue 13): the coil topics, coil/force (every field, stamps 0 to 2^31 - 1 s), every declared
-parameter with values of every ROS type, and the services, in random interleavings.
+"""Property-based fuzzing (hypothesis) over real DDS (issue 13) of a running simulator, coil driver,
+recorder and fold climber: the coil topics, coil/force (every field, stamps 0 to 2^31 - 1 s), every
+declared parameter of the four nodes with values of every ROS type, and the simulator's services,
+in random interleavings, while the recorder records.
 
-Properties, after every example: both processes alive and answering; a refused parameter keeps
+Properties, after every example: every process alive and answering; a refused parameter keeps
 its old value and says why; an accepted one reads back as set.  After all examples: nothing
-non-finite was ever published on capsule/state, and after a reset the run advances again.
+non-finite was ever published on capsule/state, after a reset the run advances again, and the
+recorder exits 0 with a recording an independent reader (rosbags) reads to the end.
 """
 from __future__ import annotations
 
@@ -17,7 +19,9 @@ from hypothesis import strategies as st
 from conftest import Probe, start_node, stamp_ns, wait_until
 
 from capsule_ros.sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,
-                                      COIL_FREQUENCY, SIMULATOR_NODE, STATE)
+                                      COIL_FREQUENCY, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE, STATE)
+
+NODES = (SIMULATOR_NODE, COIL_DRIVER_NODE, RECORDER_NODE, FOLD_CLIMBER_NODE)
 
 S = 1_000_000_000
 #: the simulator's settings that are not physics
@@ -37,12 +41,12 @@ NSEC = st.integers(0, 999_999_999)
 ACTION = st.one_of(
     st.tuples(st.just('topic'), st.sampled_from([COIL_AMPLITUDE, COIL_FREQUENCY, COIL_DUTY_CYCLE]), FLOATS),
     st.tuples(st.just('force'), st.tuples(STAMP_SEC, NSEC, FLOATS, FLOATS, FLOATS)),
-    st.tuples(st.just('param'), st.sampled_from([SIMULATOR_NODE, COIL_DRIVER_NODE]), st.integers(0, 10**6),
+    st.tuples(st.just('param'), st.sampled_from(NODES), st.integers(0, 10**6),
               ANY_VALUE),
     st.tuples(st.just('service'), st.sampled_from(['pause', 'resume', 'step', 'reset'])),
     # a value inside the declared range of a floating-point parameter (accepted unless a
     # cross-check of the model refuses the whole set)
-    st.tuples(st.just('ranged'), st.sampled_from([SIMULATOR_NODE, COIL_DRIVER_NODE]), st.integers(0, 10**6),
+    st.tuples(st.just('ranged'), st.sampled_from(NODES), st.integers(0, 10**6),
               st.floats(0.0, 1.0)),
 )
 
@@ -59,12 +63,15 @@ def rig(tmp_path_factory):
         clock = probe.collect(CLOCK, Clock, keep=stamp_ns)
         procs.append(start_node('simulator', log_dir=logs, params={'real_time_factor': 1.0}))
         procs.append(start_node('coil_driver', log_dir=logs, params={'amplitude': 0.02}))
-        probe.wait_for_node(SIMULATOR_NODE, timeout=60)
-        probe.wait_for_node(COIL_DRIVER_NODE, timeout=60)
+        procs.append(start_node('recorder', log_dir=logs, params_file=None,
+                                params={'output': str(logs / 'fuzz.mcap')}))
+        procs.append(start_node('fold_climber', log_dir=logs, params_file=None))
+        for node in NODES:
+            probe.wait_for_node(node, timeout=60)
         clock.wait_for(lambda c: c and c[-1] > S // 10, 90, 'the run started')
         from rcl_interfaces.srv import ListParameters
         names = {node: sorted(probe.call(ListParameters, f'/{node}/list_parameters').result.names)
-                 for node in (SIMULATOR_NODE, COIL_DRIVER_NODE)}
+                 for node in NODES}
         initial = {node: dict(zip(ns, probe.get_parameters(node, ns))) for node, ns in names.items()}
         from rcl_interfaces.srv import DescribeParameters
         ranges = {}
@@ -77,7 +84,7 @@ def rig(tmp_path_factory):
         # use_sim_time true would make it wait for a clock of its own
         names[SIMULATOR_NODE] = [n for n in names[SIMULATOR_NODE] if n not in ('end_time', 'use_sim_time')]
         yield {'probe': probe, 'procs': procs, 'state': state, 'clock': clock, 'names': names, 'initial': initial,
-               'ranges': ranges,
+               'ranges': ranges, 'bag': logs / 'fuzz.mcap',
                'pubs': {}, 'counts': {'actions': 0, 'refused': 0, 'accepted': 0}}
     finally:
         for p in reversed(procs):
@@ -156,9 +163,8 @@ def test_random_inputs_over_dds(rig, actions):
         _act(rig, action)
     for p in rig['procs']:
         assert p.alive(), p.output()[-3000:]
-    # both still answer
-    rig['probe'].get_parameters(SIMULATOR_NODE, ['publish_rate'])
-    rig['probe'].get_parameters(COIL_DRIVER_NODE, ['amplitude'])
+    for node in NODES:   # every one still answers
+        rig['probe'].get_parameters(node, ['use_sim_time'])
 
 
 def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
@@ -170,7 +176,7 @@ def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
     for node, values in rig['initial'].items():
         now = dict(zip(values, probe.get_parameters(node, list(values))))
         changed = {k: v for k, v in values.items() if not _same(now[k], v) and
-                   (node == COIL_DRIVER_NODE or k in RUN_SETTINGS)}
+                   (node != SIMULATOR_NODE or k in RUN_SETTINGS)}
         for k, v in changed.items():
             (res,) = probe.set_parameters(node, {k: v})
             assert res.successful, (node, k, v, res.reason)
@@ -181,4 +187,11 @@ def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
     assert all(state.snapshot()), 'a non-finite value on capsule/state'
     for p in rig['procs']:
         assert p.alive()
+    # the recording: every message the recorder wrote reads back (independent reader: rosbags)
+    rec = rig['procs'][2]
+    assert rec.stop() == 0, rec.output()[-3000:]
+    from rosbags.highlevel import AnyReader
+    with AnyReader([rig['bag']]) as reader:
+        n = sum(1 for _ in reader.messages())
+    assert n > 1000
     print('fuzz counts', rig['counts'])
