@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 
 from conftest import Probe, start_node, stamp_ns, wait_until
@@ -155,12 +155,19 @@ def _same(a, b) -> bool:
     return a == b
 
 
+# no shrinking: over DDS a shrink step costs seconds, and a dead node makes each one wait for its
+# services; the first failing example is reported as drawn (its value in the assertion message)
 @settings(max_examples=60, deadline=None, derandomize=True, database=None,
+          phases=[Phase.explicit, Phase.generate],
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(actions=st.lists(ACTION, min_size=1, max_size=8))
 def test_random_inputs_over_dds(rig, actions):
+    for p in rig['procs']:
+        assert p.alive(), f'{p.name} died before this example:\n{p.output()[-3000:]}'
     for action in actions:
         _act(rig, action)
+        for p in rig['procs']:
+            assert p.alive(), f'{p.name} died after {action!r}:\n{p.output()[-3000:]}'
     for p in rig['procs']:
         assert p.alive(), p.output()[-3000:]
     for node in NODES:   # every one still answers

@@ -9,7 +9,8 @@ from capsule_ros.sim.contract import CLOCK, SIMULATOR_NODE
 
 BAD = [('publish_rate', 1e-308), ('publish_rate', 5e-324), ('publish_rate', 0.5), ('real_time_factor', 1e-308),
        ('real_time_factor', 5e-324), ('real_time_factor', -1.0), ('gravity', 5e-324), ('capsule.radius', 1e-308),
-       ('tissue.thickness', 1e-308)]
+       ('tissue.thickness', 1e-308),
+       ('marker_rate', 5e-324), ('marker_rate', 1e-308)]   # test_nodes_fuzz: 5e-324 ended the simulator
 
 
 def test_runtime_values_the_loop_cannot_compute_with_are_refused_and_it_keeps_running(launch, probe):

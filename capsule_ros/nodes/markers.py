@@ -54,6 +54,9 @@ DEFAULT_RATE = 30.0
 #: default arrow length per newton [m/N]: 20 mN -> 10 mm
 DEFAULT_FORCE_SCALE = 0.5
 MAX_RATE = 1000.0
+#: slowest non-zero marker rate [Hz]: its period must be an integer number of nanoseconds far
+#: inside a ROS stamp (5e-324 Hz overflowed and ended the simulator, found by test_nodes_fuzz)
+MIN_RATE = 1e-3
 #: points of the tissue LINE_STRIP
 N_TISSUE = 64
 #: the static wall is drawn this far beyond the folds and the start position [m]
@@ -66,6 +69,14 @@ _I = {name: STATE_NAMES.index(name) for name in ('x_c', 'x_m', 'F_e', 'F_resist'
 #: (namespace, id) of the per-tick markers, in the order of the array
 DYNAMIC = (('capsule', 0), ('capsule', 1), ('capsule', 2), ('inner_mass', 0), ('tissue', 0),
            ('forces', 0), ('forces', 1))
+
+
+def _rate_problem(value: Any) -> str | None:
+    """Why ``value`` is no marker rate (None: it is one): 0 (off) or in [MIN_RATE, MAX_RATE]."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and \
+            (value == 0.0 or MIN_RATE <= value <= MAX_RATE):
+        return None
+    return f'must be 0 (off) or in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {value!r}'
 
 
 class RateLimiter:
@@ -238,7 +249,8 @@ class MarkerPublisher:
         from visualization_msgs.msg import MarkerArray
 
         rate = declare(node, 'marker_rate', DEFAULT_RATE,
-                       'capsule/markers per second of simulation time [Hz] (0: off)', lo=0.0, hi=MAX_RATE)
+                       'capsule/markers per second of simulation time [Hz] (0: off)', lo=0.0, hi=MAX_RATE,
+                       extra=f'0 or >= {MIN_RATE:g}', check=_rate_problem)
         self.force_scale = float(declare(node, 'marker_force_scale', DEFAULT_FORCE_SCALE,
                                          'length of the force arrows of capsule/markers per newton [m/N]',
                                          lo=0.0, hi=1e3))
@@ -253,6 +265,7 @@ class MarkerPublisher:
         self.published = 0
         self.skipped = 0    #: due while nobody subscribed: not made
         self.busy_s = 0.0   #: wall time spent making and publishing capsule/markers
+        node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._on_params)
         self.publish_folds()
         atexit.register(self._report)
@@ -262,6 +275,14 @@ class MarkerPublisher:
             each = self.busy_s / self.published * 1e6 if self.published else 0.0
             print(f'[capsule_markers] published {self.published} capsule/markers in {self.busy_s * 1e3:.1f} ms '
                   f'({each:.1f} us each); {self.skipped} not made (no subscriber)', file=sys.stderr, flush=True)
+
+    def _validate(self, params: list[Any]) -> Any:
+        from rcl_interfaces.msg import SetParametersResult
+        for p in params:
+            problem = _rate_problem(p.value) if p.name == 'marker_rate' else None
+            if problem is not None:
+                return SetParametersResult(successful=False, reason=f'marker_rate: {problem}')
+        return SetParametersResult(successful=True)
 
     def _on_params(self, params: list[Any]) -> None:
         for p in params:
