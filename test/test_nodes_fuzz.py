@@ -11,6 +11,7 @@ recorder exits 0 with a recording an independent reader (rosbags) reads to the e
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 from hypothesis import HealthCheck, Phase, event, given, settings
@@ -72,7 +73,7 @@ def rig(tmp_path_factory):
         from rcl_interfaces.srv import ListParameters
         names = {node: sorted(probe.call(ListParameters, f'/{node}/list_parameters').result.names)
                  for node in NODES}
-        initial = {node: dict(zip(ns, probe.get_parameters(node, ns))) for node, ns in names.items()}
+        initial = {node: {n: _get(probe, node, n) for n in ns} for node, ns in names.items()}
         from rcl_interfaces.srv import DescribeParameters
         ranges = {}
         for node, ns in names.items():
@@ -124,9 +125,9 @@ def _act(rig, action) -> None:
         else:
             names = rig['names'][node]
             name = names[pick % len(names)]
-        (before,) = probe.get_parameters(node, [name])
+        before = _get(probe, node, name)
         (res,) = probe.set_parameters(node, {name: value})
-        (after,) = probe.get_parameters(node, [name])
+        after = _get(probe, node, name)
         if res.successful:
             rig['counts']['accepted'] += 1
             event(f'accepted {name}')
@@ -145,6 +146,16 @@ def _act(rig, action) -> None:
             res = probe.call(Trigger, f'/{SIMULATOR_NODE}/{service}')
         assert res.message, service
     rig['counts']['actions'] += 1
+
+
+#: a statically typed parameter declared without a value (rclpy: "not set"; GetParameters then
+#: answers nothing for it), e.g. the replay's read-only ``topics`` when not given
+UNSET = object()
+
+
+def _get(probe, node: str, name: str):
+    values = probe.get_parameters(node, [name])
+    return values[0] if values else UNSET
 
 
 def _same(a, b) -> bool:
@@ -181,8 +192,8 @@ def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
     # the run settings back to the start (an accepted 1e-3 real-time factor or a driver waiting for
     # another simulator_node would be obeyed); the physical parameters stay as the fuzzing left them
     for node, values in rig['initial'].items():
-        now = dict(zip(values, probe.get_parameters(node, list(values))))
-        changed = {k: v for k, v in values.items() if not _same(now[k], v) and
+        now = {n: _get(probe, node, n) for n in values}
+        changed = {k: v for k, v in values.items() if v is not UNSET and not _same(now[k], v) and
                    (node != SIMULATOR_NODE or k in RUN_SETTINGS)}
         for k, v in changed.items():
             (res,) = probe.set_parameters(node, {k: v})
@@ -202,3 +213,94 @@ def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
         n = sum(1 for _ in reader.messages())
     assert n > 1000
     print('fuzz counts', rig['counts'])
+
+
+# ------------------------------------------------------------------ the replay node
+REPLAY_NODE = 'capsule_replay'
+REPLAY_DOMAIN = 40 + os.getpid() % 30      # its own domain: its /clock must not reach the rig above
+
+
+@pytest.fixture(scope='module')
+def replay_rig(tmp_path_factory):
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    from capsule_ros.bag import BagWriter, TopicInfo
+    from conftest import NodeProcess, ros_env
+    tmp = tmp_path_factory.mktemp('replay_fuzz')
+    bag = tmp / 'small.mcap'
+    w = BagWriter(bag)
+    clk, val = w.add_topic(TopicInfo('/clock', 'rosgraph_msgs/msg/Clock')), \
+        w.add_topic(TopicInfo('/fuzz/value', 'std_msgs/msg/Float64'))
+    for k in range(500):
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(k * 2_000_000, S)
+        w.write(clk, 1_800_000_000 * S + k * 2_000_000, serialize_message(c))
+        w.write(val, 1_800_000_000 * S + k * 2_000_000, serialize_message(Float64(data=k / 10)))
+    w.close()
+    probe = Probe('replay_fuzz_probe', domain_id=REPLAY_DOMAIN)
+    play = NodeProcess('replay', ['--ros-args', '-p', f'bag:={bag}', '-p', 'loop:=true', '-p', 'exit_at_end:=false'],
+                       tmp / 'logs', ros_env(REPLAY_DOMAIN), module='capsule_ros.nodes.replay')
+    try:
+        probe.wait_for_node(REPLAY_NODE, timeout=60)
+        from rcl_interfaces.srv import ListParameters
+        names = sorted(probe.call(ListParameters, f'/{REPLAY_NODE}/list_parameters').result.names)
+        names = [n for n in names if n not in ('use_sim_time', 'loop', 'exit_at_end')]   # ending is its right
+        clock = probe.collect('/clock', Clock, keep=stamp_ns)
+        yield {'probe': probe, 'proc': play, 'names': names, 'clock': clock,
+               'counts': {'actions': 0, 'refused': 0, 'accepted': 0}}
+    finally:
+        play.stop()
+        probe.close()
+
+
+REPLAY_ACTION = st.one_of(
+    st.tuples(st.just('param'), st.integers(0, 10**6), ANY_VALUE),
+    st.tuples(st.just('service'), st.sampled_from(['pause', 'resume'])),
+)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          phases=[Phase.explicit, Phase.generate],
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(actions=st.lists(REPLAY_ACTION, min_size=1, max_size=6))
+def test_random_inputs_to_the_replay_over_dds(replay_rig, actions):
+    from std_srvs.srv import Trigger
+    r = replay_rig
+    probe, play = r['probe'], r['proc']
+    for action in actions:
+        assert play.alive(), play.output()[-3000:]
+        if action[0] == 'service':
+            res = probe.call(Trigger, f'/{REPLAY_NODE}/{action[1]}')
+            assert res.message, action
+        else:
+            _, pick, value = action
+            name = r['names'][pick % len(r['names'])]
+            before = _get(probe, REPLAY_NODE, name)
+            (res,) = probe.set_parameters(REPLAY_NODE, {name: value})
+            after = _get(probe, REPLAY_NODE, name)
+            if res.successful:
+                r['counts']['accepted'] += 1
+                expect = float(value) if isinstance(before, float) and isinstance(value, int) \
+                    and not isinstance(value, bool) else value
+                assert _same(after, expect), (name, value, after)
+            else:
+                r['counts']['refused'] += 1
+                assert res.reason and _same(after, before), (name, value, before, after, res.reason)
+        r['counts']['actions'] += 1
+    assert play.alive(), play.output()[-3000:]
+
+
+def test_after_fuzzing_the_replay_plays_on(replay_rig):
+    from std_srvs.srv import Trigger
+    r = replay_rig
+    probe = r['probe']
+    assert r['counts']['actions'] >= 40, r['counts']
+    (res,) = probe.set_parameters(REPLAY_NODE, {'rate': 1.0})   # the only other run-time setting
+    assert res.successful, res.reason
+    probe.call(Trigger, f'/{REPLAY_NODE}/resume')
+    n = len(r['clock'])
+    wait_until(lambda: len(r['clock']) > n + 50, 60, 'the replay playing on')
+    assert r['proc'].alive()
+    print('replay fuzz counts', r['counts'])
