@@ -126,9 +126,15 @@ def test_random_valid_params_map_and_run_or_are_refused(kwargs):
     np.testing.assert_allclose(rmap.F_y[ok], p.G, rtol=1e-5)      # eq. (27): F_y = G
     assert np.all(np.abs(rmap.gamma) < 0.5 * math.pi)
 
-    # the cache gives back the map it stored
+    # the cache gives back the map it stored (the whole contact range this time: it may hold a
+    # steeper stretch than the window above, and be refused by name for it)
     with time_bound(CASE_SECONDS):
-        small = build_map(p, step=2e-4)
+        try:
+            small = build_map(p, step=2e-4)
+        except ParameterError as exc:
+            assert '\n' not in str(exc) and 'no equilibrium of eq. (27)' in str(exc)
+            event('whole map refused: no equilibrium')
+            return
         first = load_or_build(p, step=2e-4)
         again = load_or_build(p, step=2e-4)
     for name in COLUMNS:
