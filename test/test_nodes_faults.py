@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import signal
 
-from conftest import stamp_ns, wait_until
+import pytest
+
+from conftest import Probe, ros_env, stamp_ns, wait_until
 
 from capsule_ros.sim.contract import CLOCK, COIL_DRIVER_NODE, SIMULATOR_NODE
 
@@ -47,11 +49,31 @@ def test_tiny_lookahead_does_not_deadlock_the_handshake(launch, probe):
     clock.wait_for(lambda items: items and items[-1] > 3 * S, 180, 'sim time past 3 s')
 
 
-def test_sigkill_each_node_in_turn(launch, probe, tmp_path):
+@pytest.fixture
+def isolated():
+    """A domain of its own, UDP only, for processes a test SIGKILLs: a participant killed while it
+    holds a Fast DDS shared-memory port lock can stall later participants on the same ports (seen
+    once in a fresh-clone run: every DDS test after this one failed, their new processes silent).
+    Yields (probe on that domain, env for the processes)."""
+    from capsule_ros.testing import fresh_domain_id
+    domain = fresh_domain_id()
+    probe = Probe('kill_probe', domain_id=domain)
+    try:
+        yield probe, ros_env(domain, {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
+    finally:
+        probe.close()
+
+
+def test_sigkill_each_node_in_turn(launch, isolated, tmp_path):
     """SIGKILL the coil driver, the recorder and the simulator in turn mid-run: the others keep
     working, each restarted node rejoins, and every recording is readable (the killed one after
     capsule_ros.bag.recover)."""
     from capsule_ros.bag import read_messages, recover, summary
+    probe, env = isolated
+    _launch = launch
+
+    def launch(name, **kw):   # noqa: F811 - every process of this test on the isolated domain
+        return _launch(name, env=env, **kw)
     clock = _clock(probe)
     sim_params = {'real_time_factor': 1.0}
     sim = launch('simulator', params=sim_params)

@@ -33,11 +33,13 @@ from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from ..model.params import ParameterError  # noqa: E402
-from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,  # noqa: E402
-                            COIL_FREQUENCY, SIMULATOR_NODE)
+from ..sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE,  # noqa: E402
+                            COIL_FORCE, COIL_FREQUENCY, SIMULATOR_NODE)
 from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, check_value  # noqa: E402
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
@@ -88,6 +90,12 @@ class CoilDriver(Node):
         self._last_match_check = 0.0
         self.last_now: int | None = None
         self.tick_ns = 1   # the simulator's tick period as seen on /clock [ns]
+        # nothing is published before the first /clock: a driver that joins a running simulation
+        # would otherwise stamp its first edges at 0, applied late (at once) by the simulator
+        self._clock_seen = False
+        self._clock_min = 0
+        self._first_clock = self.create_subscription(
+            ClockMsg, CLOCK, self._on_first_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._at_zero_since: float | None = None
         self.sent = 0
         self.timer = self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -151,8 +159,20 @@ class CoilDriver(Node):
         return any(i.node_name == self.simulator_node for i in infos) and \
             self.pub.get_subscription_count() >= len(infos)
 
+    def _on_first_clock(self, msg: Any) -> None:
+        if not self._clock_seen:
+            self._clock_seen = True
+            self._clock_min = msg.clock.sec * NS + msg.clock.nanosec
+
     def _pump(self) -> None:
+        if not self._clock_seen:
+            return
         now = self.get_clock().now().nanoseconds
+        if self._first_clock is not None:   # until the time source has that clock too
+            if now < self._clock_min:
+                return
+            self.destroy_subscription(self._first_clock)
+            self._first_clock = None
         if self.last_now is not None and now < self.last_now:
             self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
             self.schedule.restart(now)
