@@ -238,3 +238,15 @@ def test_force_schedule_refuses_a_foreign_clock():
     assert s.horizon_ns == 0 and s.foreign_count == 2 and s.value_at(10**18) == 0.02
     assert s.receive(MAX_AHEAD_NS, 0.0, 0) == 'ok'          # the bound itself is a legal stamp
     assert s.horizon_ns == MAX_AHEAD_NS
+
+
+def test_force_schedule_a_resent_known_edge_is_not_late():
+    """The coil driver re-sends its wave from 0 while the clock stays at 0 (reset storms): an
+    edge the schedule has already is no news, not a late message applied at once."""
+    from capsule_ros.sim.force_schedule import ForceSchedule
+    s = ForceSchedule()
+    assert s.receive(0, 0.02, 0) == 'ok' and s.receive(25_000_000, 0.0, 0) == 'ok'
+    assert s.receive(0, 0.02, 20_000_000) == 'duplicate'
+    assert s.late_count == 0 and s.value_at(20_000_000) == 0.02
+    assert s.receive(0, 0.03, 20_000_000) == 'late'       # a different value is news: applied now
+    assert s.late_count == 1 and s.value_at(20_000_000) == 0.03

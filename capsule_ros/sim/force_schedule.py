@@ -42,8 +42,8 @@ class ForceSchedule:
 
     def receive(self, stamp_ns: int, value: float, now_ns: int) -> str:
         """Add one message; returns 'ok', 'late' (stamp before now: applied at now), 'ignored'
-        (before the epoch message after a reset) or 'foreign' (more than :data:`MAX_AHEAD_NS` ahead:
-        refused)."""
+        (before the epoch message after a reset), 'duplicate' (a past edge known already, re-sent:
+        no effect) or 'foreign' (more than :data:`MAX_AHEAD_NS` ahead: refused)."""
         if stamp_ns > now_ns + MAX_AHEAD_NS:
             self.foreign_count += 1
             return 'foreign'
@@ -53,6 +53,9 @@ class ForceSchedule:
             self.epoch_ns = None
         status = 'ok'
         if stamp_ns < now_ns:
+            i = bisect.bisect_right(self.times, stamp_ns) - 1
+            if i >= 0 and self.times[i] == stamp_ns and self.values[i] == value:
+                return 'duplicate'   # an edge re-sent that is known already: nothing new
             status = 'late'
             self.late_count += 1
             stamp_ns = now_ns
