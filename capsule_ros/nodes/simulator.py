@@ -236,24 +236,18 @@ class Simulator(Node):
                 rebuild = True
             elif p.name == 'publish_rate':
                 runner.request_rate(float(p.value))
-            elif p.name == 'real_time_factor':
-                self.rtf = float(p.value)
-                runner.set_rtf(self.rtf)
+            elif p.name == 'real_time_factor':   # the run settings live in the runner alone
+                runner.set_rtf(float(p.value))
             elif p.name == 'coil_sync':
-                self.sync = bool(p.value)
-                runner.set_sync(self.sync)
+                runner.set_sync(bool(p.value))
             elif p.name == 'recorder_lead':
-                self.lead = int(p.value)
-                runner.set_backpressure(lead=self.lead)
+                runner.set_backpressure(lead=int(p.value))
             elif p.name == 'backpressure':
-                self.bp_policy = str(p.value)
-                runner.set_backpressure(policy=self.bp_policy)
+                runner.set_backpressure(policy=str(p.value))
             elif p.name == 'end_time':
-                self.end_time = float(p.value)
-                runner.set(end_time=self.end_time)
+                runner.set(end_time=float(p.value))
             elif p.name == 'realtime_priority':
-                self.rt_priority = int(p.value)
-                runner.set(rt_priority=self.rt_priority)
+                runner.set(rt_priority=int(p.value))
             elif p.name == 'initial_position':
                 runner.core.initial_position = float(p.value)
                 self.get_logger().info('initial_position applies at the next reset')
