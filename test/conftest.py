@@ -126,10 +126,32 @@ def probe():
         p.close()
 
 
+_LAUNCHED = pytest.StashKey[list]()
+#: lines of each launched process's output shown with a failed test
+OUTPUT_TAIL = 40
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed test shows the end of what each process it launched printed (a CI log is all
+    there is to read afterwards)."""
+    outcome = yield
+    report = outcome.get_result()
+    procs = item.stash.get(_LAUNCHED, None)
+    if not procs or not report.failed:
+        return
+    for proc in procs:
+        lines = proc.output().splitlines()[-OUTPUT_TAIL:]
+        state = 'running' if proc.alive() else f'exit {proc.returncode}'
+        report.sections.append((f'{proc.name} (pid {proc.pid}, {state}), last {len(lines)} lines',
+                                '\n'.join(lines)))
+
+
 @pytest.fixture
-def launch(tmp_path):
+def launch(request, tmp_path):
     """``launch(name, args=(), params=..., params_file=...)`` -> NodeProcess, all stopped at teardown."""
     procs: list[NodeProcess] = []
+    request.node.stash[_LAUNCHED] = procs
 
     def _start(name: str, args: Sequence[str] = (), **kw: Any) -> NodeProcess:
         kw.setdefault('log_dir', tmp_path / 'logs')

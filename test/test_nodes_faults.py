@@ -113,6 +113,10 @@ def test_sigkill_each_node_in_turn(launch, isolated, tmp_path):
     n0 = len(clock)
     sim = launch('simulator', params=sim_params)
     clock.wait_for(lambda items: any(S // 2 < t < S for t in items[n0:]), 120, 'the new simulator past 0.5 s')
+    # the recorder started while the old simulator ran: it records the new run's /clock once it has
+    # discovered the topic (it may not have before the kill), and keeps it from there on
+    wait_until(lambda: 'recording /clock ' in rec.output(), 60, 'the restarted recorder recording /clock')
+    _advances(clock, S // 2, 90, 'the new run going on while recorded')
     assert drv.alive() and rec.alive()
     assert sim.stop() == 0 and rec.stop() == 0 and drv.stop() == 0
     info = summary(second)      # the restarted recorder's file: complete, the new run in it
