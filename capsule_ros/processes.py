@@ -22,19 +22,14 @@ from .paths import ament_prefix_path
 __all__ = ['child_env', 'fresh_domain_id', 'pick_domain_id', 'param_text', 'param_args',
            'node_command', 'NodeProcess']
 
-#: domain ids :func:`fresh_domain_id` hands out (``CAPSULE_ROS_DOMAIN_RANGE=lo-hi`` to change)
-DOMAIN_RANGE = (120, 200)
+#: domain ids :func:`fresh_domain_id` hands out (``CAPSULE_ROS_DOMAIN_RANGE=lo-hi`` to change).  Every
+#: range here stays at or below 101: the ports of domain d are 7400 + 250 d + ..., and from d = 102 on
+#: they fall inside Linux's ephemeral port range (32768-60999), where any process's passing socket
+#: (DDS's own send sockets among them) may hold a port a participant then cannot bind.
+DOMAIN_RANGE = (10, 69)
+#: where :func:`pick_domain_id` looks by default (the launcher, the demo)
+PICK_RANGE = (10, 101)
 _domain_counter = itertools.count()
-
-
-def fresh_domain_id() -> int:
-    """A ROS_DOMAIN_ID for one run: from the pid and a counter, so parallel runs differ."""
-    lo, hi = DOMAIN_RANGE
-    spec = os.environ.get('CAPSULE_ROS_DOMAIN_RANGE')
-    if spec:
-        lo, hi = (int(v) for v in spec.split('-', 1))
-    span = hi - lo + 1
-    return lo + (os.getpid() * 7 + next(_domain_counter)) % span
 
 
 def _domain_in_use(domain: int) -> bool:
@@ -51,15 +46,29 @@ def _domain_in_use(domain: int) -> bool:
     return False
 
 
-def pick_domain_id(lo: int = 10, hi: int = 101) -> int:
-    """A domain id in [lo, hi] whose discovery ports look free, starting from a pid-based offset."""
+def _first_free(lo: int, hi: int, start: int) -> int:
+    """The first domain in [lo, hi] from offset ``start`` on (cyclically) whose ports look free."""
     n = hi - lo + 1
-    start = os.getpid() % n
     for k in range(n):
         d = lo + (start + k) % n
         if not _domain_in_use(d):
             return d
-    return lo + start
+    return lo + start % n
+
+
+def fresh_domain_id() -> int:
+    """A ROS_DOMAIN_ID for one run: from the pid and a counter, so parallel runs differ, skipping
+    domains another participant on this host uses already."""
+    lo, hi = DOMAIN_RANGE
+    spec = os.environ.get('CAPSULE_ROS_DOMAIN_RANGE')
+    if spec:
+        lo, hi = (int(v) for v in spec.split('-', 1))
+    return _first_free(lo, hi, os.getpid() * 7 + next(_domain_counter))
+
+
+def pick_domain_id(lo: int = PICK_RANGE[0], hi: int = PICK_RANGE[1]) -> int:
+    """A domain id in [lo, hi] whose discovery ports look free, starting from a pid-based offset."""
+    return _first_free(lo, hi, os.getpid())
 
 
 def child_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str, str]:

@@ -1,7 +1,7 @@
 """Shared fixtures for the ROS integration tests of capsule_ros.
 
-* every test session uses its own ``ROS_DOMAIN_ID`` (70-99, chosen from the
-  pid) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, set in this process and
+* every test session uses its own ``ROS_DOMAIN_ID`` (70-99, chosen from the pid,
+  skipping domains in use) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, set in this process and
   handed to every child;
 * :func:`start_node` / the ``launch`` fixture start the real executables as
   separate processes (``python -m capsule_ros.nodes.<name>`` from this source
@@ -37,8 +37,8 @@ def _pick_domain() -> int:
     env = os.environ.get('CAPSULE_TEST_DOMAIN_ID')
     if env:
         return int(env)
-    lo, hi = DOMAIN_RANGE
-    return lo + os.getpid() % (hi - lo + 1)
+    from capsule_ros.processes import pick_domain_id
+    return pick_domain_id(*DOMAIN_RANGE)   # from the pid, skipping domains in use on this host
 
 
 DOMAIN_ID = _pick_domain()

@@ -11,13 +11,13 @@ recorder exits 0 with a recording an independent reader (rosbags) reads to the e
 from __future__ import annotations
 
 import math
-import os
 
 import pytest
 from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 
 from conftest import Probe, start_node, stamp_ns, wait_until
+from capsule_ros.processes import fresh_domain_id
 
 from capsule_ros.sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,
                                       COIL_FREQUENCY, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE, STATE)
@@ -217,7 +217,7 @@ def test_after_the_fuzzing_nothing_non_finite_and_the_run_goes_on(rig):
 
 # ------------------------------------------------------------------ the replay node
 REPLAY_NODE = 'capsule_replay'
-REPLAY_DOMAIN = 40 + os.getpid() % 30      # its own domain: its /clock must not reach the rig above
+REPLAY_DOMAIN = fresh_domain_id()     # its own domain: its /clock must not reach the rig above
 
 
 @pytest.fixture(scope='module')

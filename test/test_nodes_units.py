@@ -250,3 +250,16 @@ def test_force_schedule_a_resent_known_edge_is_not_late():
     assert s.late_count == 0 and s.value_at(20_000_000) == 0.02
     assert s.receive(0, 0.03, 20_000_000) == 'late'       # a different value is news: applied now
     assert s.late_count == 1 and s.value_at(20_000_000) == 0.03
+
+
+def test_fresh_domains_skip_one_in_use_and_stay_out_of_the_ephemeral_ports(monkeypatch):
+    """A domain whose discovery port a participant holds is not handed out; no range reaches 102,
+    where RTPS ports (7400 + 250 d + ...) fall inside Linux's ephemeral range."""
+    import socket
+    from capsule_ros import processes
+    assert processes.DOMAIN_RANGE[1] <= 101 and processes.PICK_RANGE[1] <= 101
+    monkeypatch.setenv('CAPSULE_ROS_DOMAIN_RANGE', '20-21')
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(('127.0.0.1', 7400 + 250 * 20 + 10))   # participant 0 of domain 20
+        assert {processes.fresh_domain_id() for _ in range(6)} == {21}
+        assert processes.pick_domain_id(20, 21) == 21

@@ -10,11 +10,10 @@ count, so no message can be lost to the discovery race (the publisher seeing
 the recorder's subscription before the recorder has matched the publisher);
 the recorder adapts its subscription to it.  "Everything written" is known
 from ``capsule_recorder/progress``, which echoes the last ``/clock`` taken.
-Domain ids 40-69 (pid based).
+Domain id: a fresh one (capsule_ros.processes.fresh_domain_id).
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import pytest
 from conftest import Probe, ros_env, wait_until
+from capsule_ros.processes import fresh_domain_id
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosReliability
@@ -32,7 +32,7 @@ from rosbags.interfaces import QosDurability, QosReliability
 from capsule_ros.bag import (TruncatedBagWarning, read_messages, read_raw_messages, recover,
                              split_paths, summary)
 
-DOMAIN = 40 + os.getpid() % 30
+DOMAIN = fresh_domain_id()
 PROGRESS = '/capsule_recorder/progress'
 
 

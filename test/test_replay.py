@@ -7,15 +7,15 @@ the timing feature itself).
 """
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import pytest
 
 from conftest import NodeProcess, Probe, ros_env, wait_until
+from capsule_ros.processes import fresh_domain_id
 
-DOMAIN = 10 + os.getpid() % 30
+DOMAIN = fresh_domain_id()
 LOG0 = 1_800_000_000_000_000_000
 
 
