@@ -112,7 +112,11 @@ def test_sigkill_each_node_in_turn(launch, isolated, tmp_path):
     assert old_t > 2 * S
     n0 = len(clock)
     sim = launch('simulator', params=sim_params)
-    clock.wait_for(lambda items: any(S // 2 < t < S for t in items[n0:]), 120, 'the new simulator past 0.5 s')
+    # every /clock from here on is the new run's; the probe may discover the new simulator later
+    # than the coil driver does, so its first one may be well past 0 (a window such as
+    # "0.5 s < t < 1 s" was missed that way in a CI run, and the test waited out its timeout)
+    clock.wait_for(lambda items: len(items) > n0 and items[-1] > items[n0] + S // 2, 120,
+                   'the new simulator 0.5 s on from its first /clock')
     # the recorder started while the old simulator ran: it records the new run's /clock once it has
     # discovered the topic (it may not have before the kill), and keeps it from there on
     wait_until(lambda: 'recording /clock ' in rec.output(), 60, 'the restarted recorder recording /clock')
