@@ -62,6 +62,12 @@ def rig(tmp_path_factory):
     try:
         state = probe.collect(STATE, JointState, keep=lambda m: all(math.isfinite(v) for v in m.position))
         clock = probe.collect(CLOCK, Clock, keep=stamp_ns)
+        # the fold climber writes the driver's amplitude, duty cycle and frequency through these
+        # topics whenever it decides to: what the fuzzing set may be overwritten by them
+        from std_msgs.msg import Float64
+        coil_topics = {name: probe.collect(topic, Float64, keep=lambda m: m.data)
+                       for name, topic in (('amplitude', COIL_AMPLITUDE), ('duty_cycle', COIL_DUTY_CYCLE),
+                                           ('frequency', COIL_FREQUENCY))}
         procs.append(start_node('simulator', log_dir=logs, params={'real_time_factor': 1.0}))
         procs.append(start_node('coil_driver', log_dir=logs, params={'amplitude': 0.02}))
         procs.append(start_node('recorder', log_dir=logs, params_file=None,
@@ -85,7 +91,7 @@ def rig(tmp_path_factory):
         # use_sim_time true would make it wait for a clock of its own
         names[SIMULATOR_NODE] = [n for n in names[SIMULATOR_NODE] if n not in ('end_time', 'use_sim_time')]
         yield {'probe': probe, 'procs': procs, 'state': state, 'clock': clock, 'names': names, 'initial': initial,
-               'ranges': ranges, 'bag': logs / 'fuzz.mcap',
+               'ranges': ranges, 'bag': logs / 'fuzz.mcap', 'coil_topics': coil_topics,
                'pubs': {}, 'counts': {'actions': 0, 'refused': 0, 'accepted': 0}}
     finally:
         for p in reversed(procs):
@@ -125,6 +131,8 @@ def _act(rig, action) -> None:
         else:
             names = rig['names'][node]
             name = names[pick % len(names)]
+        topic = rig['coil_topics'].get(name) if node == COIL_DRIVER_NODE else None
+        sent = len(topic) if topic is not None else 0
         before = _get(probe, node, name)
         (res,) = probe.set_parameters(node, {name: value})
         after = _get(probe, node, name)
@@ -133,11 +141,12 @@ def _act(rig, action) -> None:
             event(f'accepted {name}')
             expect = float(value) if isinstance(before, float) and isinstance(value, int) \
                 and not isinstance(value, bool) else value
-            assert _same(after, expect), (node, name, value, after)
+            assert _same(after, expect) or _written_meanwhile(topic, sent, after), (node, name, value, after)
         else:
             rig['counts']['refused'] += 1
             assert res.reason, (node, name, value)
-            assert _same(after, before), (node, name, value, before, after)
+            assert _same(after, before) or _written_meanwhile(topic, sent, after), \
+                (node, name, value, before, after)
     else:
         service = action[1]
         if service in ('pause', 'resume'):
@@ -156,6 +165,18 @@ UNSET = object()
 def _get(probe, node: str, name: str):
     values = probe.get_parameters(node, [name])
     return values[0] if values else UNSET
+
+
+def _written_meanwhile(topic, since: int, value) -> bool:
+    """``value`` came on the driver's own input topic (the fold climber's command) after message
+    ``since`` of it: a parameter the climber set in between, not one the driver lost."""
+    if topic is None:
+        return False
+    try:
+        topic.wait_for(lambda items: any(_same(v, value) for v in items[since:]), 10, "the climber's command")
+    except AssertionError:
+        return False
+    return True
 
 
 def _same(a, b) -> bool:
