@@ -51,15 +51,19 @@ def test_tiny_lookahead_does_not_deadlock_the_handshake(launch, probe):
 
 @pytest.fixture
 def isolated():
-    """A domain of its own, UDP only, for processes a test SIGKILLs: a participant killed while it
-    holds a Fast DDS shared-memory port lock can stall later participants on the same ports (seen
-    once in a fresh-clone run: every DDS test after this one failed, their new processes silent).
-    Yields (probe on that domain, env for the processes)."""
+    """A domain of its own for processes a test SIGKILLs: a participant killed while it holds a
+    Fast DDS shared-memory port can stall later participants on the same port (seen once in a
+    fresh-clone run: every DDS test after this one failed, their new processes silent).  The
+    shared-memory ports are named after the domain's RTPS port numbers, so another domain keeps
+    that state away from every other test.  (Shared memory itself cannot be turned off here:
+    with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps configures its own UDP and
+    shared-memory transports, and FASTDDS_BUILTIN_TRANSPORTS or an XML profile do not change
+    them; checked in /proc/<pid>/maps.)  Yields (probe on that domain, env for the processes)."""
     from capsule_ros.testing import fresh_domain_id
     domain = fresh_domain_id()
     probe = Probe('kill_probe', domain_id=domain)
     try:
-        yield probe, ros_env(domain, {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
+        yield probe, ros_env(domain)
     finally:
         probe.close()
 
