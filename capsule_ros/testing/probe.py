@@ -168,11 +168,18 @@ class Probe:
         return [parameter_value_to_python(v) for v in res.values]
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
+        """Stop the executor thread, then destroy the node and the context.
+
+        The node is destroyed only once the spin thread has returned (before, it was destroyed
+        after a 2 s shutdown wait whether or not the thread still ran a callback)."""
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=10.0)
+        if self._thread.is_alive() and self.context.ok():
+            self.rclpy.shutdown(context=self.context)   # wakes a spin that did not see the shutdown
+            self._thread.join(timeout=10.0)
         self.node.destroy_node()
         if self.context.ok():
             self.rclpy.shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 class Collector:
