@@ -23,9 +23,9 @@ __all__ = ['child_env', 'fresh_domain_id', 'pick_domain_id', 'param_text', 'para
            'node_command', 'NodeProcess']
 
 #: domain ids :func:`fresh_domain_id` hands out (``CAPSULE_ROS_DOMAIN_RANGE=lo-hi`` to change).  Every
-#: range here stays at or below 101: the ports of domain d are 7400 + 250 d + ..., and from d = 102 on
-#: they fall inside Linux's ephemeral port range (32768-60999), where any process's passing socket
-#: (DDS's own send sockets among them) may hold a port a participant then cannot bind.
+#: range here stays at or below 101, as the ROS docs advise for Linux: the ports of domain d are
+#: 7400 + 250 d + ..., and from d = 102 on they fall inside the ephemeral port range (32768-60999),
+#: where any process's passing socket (DDS's own send sockets among them) may hold one of them.
 DOMAIN_RANGE = (10, 69)
 #: where :func:`pick_domain_id` looks by default (the launcher, the demo)
 PICK_RANGE = (10, 101)
