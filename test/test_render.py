@@ -18,7 +18,7 @@ import pytest
 from offline_recording import write_offline_recording
 
 from capsule_ros.analysis.recording import load_recording, params_for
-from capsule_ros.analysis.render import Animation, RenderError, RenderSettings, frame_times
+from capsule_ros.analysis.render import MAX_FPS, MAX_FRAMES, Animation, RenderError, RenderSettings, frame_times
 from capsule_ros.sim import scene as sc
 
 REPO = Path(__file__).resolve().parent.parent
@@ -65,6 +65,31 @@ def test_frame_times_refuse_a_start_past_the_end_and_bad_rates():
     for bad in (dict(fps=0.0), dict(fps=-3.0), dict(speed=0.0), dict(fps=float('nan'))):
         with pytest.raises(RenderError):
             frame_times(0.0, 0.5, RenderSettings(**bad))
+
+
+def test_frame_count_is_bounded_before_any_array():
+    """--fps above MAX_FPS, and a frame count (t1 - t0) / speed * fps above MAX_FRAMES, are refused
+    by frame_times itself (the count is a float computed before np.arange: --fps 1e9 took 11.8 GB)."""
+    with pytest.raises(RenderError, match=f'--fps 1e\\+09 is above the limit of {MAX_FPS:g}'):
+        frame_times(0.0, 0.5, RenderSettings(fps=1e9))
+    with pytest.raises(RenderError, match=f'--fps {MAX_FPS * 2:g} is above'):
+        frame_times(0.0, 0.5, RenderSettings(fps=MAX_FPS * 2))
+    # just over the count at the highest fps: 0.5 s / 1e-3 * 240 + 1 = 120001 frames
+    with pytest.raises(RenderError, match=f'120001 frames .* above the limit of {MAX_FRAMES} frames'):
+        frame_times(0.0, 0.5, RenderSettings(fps=MAX_FPS, speed=1e-3))
+    for speed in (1e-12, 1e-300, 5e-324):     # the last one: speed / fps is 0.0
+        with pytest.raises(RenderError, match='above the limit'):
+            frame_times(0.0, 0.5, RenderSettings(speed=speed))
+    # at the limit itself: exactly MAX_FRAMES frames are allowed
+    speed = 30 * 0.5 / (MAX_FRAMES - 1)
+    assert frame_times(0.0, 0.5, RenderSettings(fps=30, speed=speed)).size == MAX_FRAMES
+
+
+def test_the_help_states_the_limits_of_analysis_render():
+    res = cli('--help')
+    assert res.returncode == 0, res.stderr
+    text = ' '.join(res.stdout.split())
+    assert f'at most {MAX_FPS:g}' in text and f'at most {MAX_FRAMES}' in text, text
 
 
 # ------------------------------------------------------------------ the picture
@@ -175,6 +200,8 @@ def _no_state_bag(path: Path) -> Path:
     ('not_mcap', 'MCAP'), ('no_state', 'capsule/state'), ('missing', 'does not exist'),
     ('from_past_end', 'past the end'), ('extension', 'unknown format'), ('fps0', '--fps'),
     ('fps_neg', '--fps'), ('speed0', '--speed'), ('to_before_from', 'before'),
+    ('fps_huge', 'above the limit'), ('speed_tiny', 'above the limit'), ('frames_many', f'limit of {MAX_FRAMES} frames'),
+    ('mp4_fps_1e6', 'above the limit'),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(run_bag, tmp_path, case, word):
     bag, out, extra = str(run_bag), str(tmp_path / 'out.gif'), []
@@ -197,6 +224,14 @@ def test_bad_input_is_one_line_and_exit_code_2(run_bag, tmp_path, case, word):
         extra = ['--speed', '0']
     elif case == 'to_before_from':
         extra = ['--from', '0.3', '--to', '0.1']
+    elif case == 'fps_huge':
+        extra = ['--fps', '1e9']
+    elif case == 'speed_tiny':
+        extra = ['--speed', '1e-12']
+    elif case == 'frames_many':
+        extra = ['--fps', '200', '--speed', '1e-4']      # 0.5 s -> 1e6 frames
+    elif case == 'mp4_fps_1e6':
+        out, extra = str(tmp_path / 'out.mp4'), ['--fps', '1e6']
     res = cli(bag, '--out', out, *extra)
     assert res.returncode == 2, res.stdout + res.stderr
     lines = res.stderr.strip().splitlines()

@@ -29,11 +29,17 @@ import numpy as np
 from ..model.params import CapsuleParams
 from ..sim import scene as sc
 
-__all__ = ['RenderError', 'RenderSettings', 'Animation', 'frame_times', 'render', 'FORMATS']
+__all__ = ['RenderError', 'RenderSettings', 'Animation', 'frame_times', 'render', 'FORMATS', 'MAX_FPS',
+           'MAX_FRAMES']
 
 #: output formats by file extension
 FORMATS = ('.gif', '.mp4')
 MM = 1e3
+#: the highest --fps: beyond the refresh rate of any display (and of what players show)
+MAX_FPS = 240.0
+#: the most frames one animation may have (an hour of video at 30 fps; ~15 h of drawing at
+#: ~0.03 s per frame): counted from (to - from) / speed * fps before anything is drawn
+MAX_FRAMES = 108_000
 #: what is drawn per state: the quantities of capsule/state the frames need
 NEEDED = ('x_c', 'x_m', 'F_e', 'F_x', 'F_resist', 'delta_max', 'gamma')
 
@@ -56,6 +62,8 @@ class RenderSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise RenderError(f'--{name} must be a number > 0, got {v!r}')
+        if self.fps > MAX_FPS:
+            raise RenderError(f'--fps {self.fps:g} is above the limit of {MAX_FPS:g} frames per second')
         if self.width < 200 or self.height < 150 or self.width % 2 or self.height % 2:
             raise RenderError(f'frame size {self.width}x{self.height}: needs even sizes of at least 200x150')
 
@@ -73,8 +81,15 @@ def frame_times(t_start: float, t_end: float, settings: RenderSettings) -> np.nd
     if t1 < t0:
         raise RenderError(f'--to {t1:g} s is before --from {t0:g} s')
     step = settings.speed / settings.fps
-    n = int(math.floor((t1 - t0) / step * (1 + 1e-12) + 1e-9)) + 1
-    return t0 + np.arange(n) * step
+    # the count before any array (a float: no overflow), checked against the limit
+    ratio = (t1 - t0) / step if step > 0 else math.inf
+    count = math.floor(min(ratio * (1 + 1e-12) + 1e-9, 1e300)) + 1
+    if count > MAX_FRAMES:
+        shown = f'{count}' if count < 10 ** 12 else f'{float(count):.3g}'
+        raise RenderError(f'{shown} frames ({t1 - t0:g} s of simulation at --speed {settings.speed:g} '
+                          f'and --fps {settings.fps:g}) is above the limit of {MAX_FRAMES} frames; '
+                          'raise --speed, lower --fps or shorten --from/--to')
+    return t0 + np.arange(count) * step
 
 
 def _nice(v: float) -> float:

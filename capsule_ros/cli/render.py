@@ -9,6 +9,10 @@ from .options import finite
 
 __all__ = ['register', 'cmd_render']
 
+# the limits of --fps and of the frame count are analysis.render.MAX_FPS and MAX_FRAMES, written
+# out in the help below (importing that module here would load numba for every subcommand);
+# test_render.py checks that the two agree
+
 
 def register(subparsers) -> None:
     """Add the ``render`` subcommand to the ``capsule-ros`` parser."""
@@ -21,9 +25,12 @@ def register(subparsers) -> None:
     p.add_argument('bag', metavar='RUN.mcap',
                    help='the recording; a split run: run.mcap for run_0.mcap, run_1.mcap ..., or their directory')
     p.add_argument('--out', metavar='FILE', required=True, help='FILE.gif or FILE.mp4')
-    p.add_argument('--fps', type=finite, default=30.0, metavar='N', help='frames per second of video (default 30)')
+    p.add_argument('--fps', type=finite, default=30.0, metavar='N',
+                   help='frames per second of video (default 30, at most 240)')
     p.add_argument('--speed', type=finite, default=1.0, metavar='X',
-                   help='simulation seconds per video second (default 1; 0.05 = 20x slow motion)')
+                   help='simulation seconds per video second (default 1; 0.05 = 20x slow motion); '
+                        '(T1 - T0) / speed * fps, the frame count, may be at most 108000 '
+                        '(refused before any frame is drawn)')
     p.add_argument('--from', dest='t_from', type=finite, default=None, metavar='T0',
                    help='start at this simulation time [s] (default: the first state)')
     p.add_argument('--to', dest='t_to', type=finite, default=None, metavar='T1',
@@ -37,7 +44,7 @@ def register(subparsers) -> None:
 
 def cmd_render(args) -> int:
     from ..analysis.recording import load_recording, params_for, recording_files
-    from ..analysis.render import FORMATS, RenderError, RenderSettings, render
+    from ..analysis.render import FORMATS, MAX_FPS, RenderError, RenderSettings, render
 
     out = Path(args.out)
     if out.suffix.lower() not in FORMATS:
@@ -46,6 +53,8 @@ def cmd_render(args) -> int:
         v = getattr(args, name)
         if not v > 0:
             raise RenderError(f'--{name} must be > 0, got {v:g}')
+    if args.fps > MAX_FPS:
+        raise RenderError(f'--fps {args.fps:g} is above the limit of {MAX_FPS:g} frames per second')
     if args.t_from is not None and args.t_to is not None and args.t_to < args.t_from:
         raise RenderError(f'--to {args.t_to:g} s is before --from {args.t_from:g} s')
     try:
