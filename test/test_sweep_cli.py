@@ -247,3 +247,33 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_result(tmp_path):
     kept = {r['value']: r['wall_s'] for r in partial}
     assert all(r['wall_s'] == kept[r['value']] for r in csv_rows(killed) if r['value'] in kept)
     assert all(math.isfinite(float(r['critical_P_d'])) for r in csv_rows(full))
+
+
+def test_resume_runs_invalid_rows_again_and_drops_rows_off_the_grid(tmp_path, capsys):
+    """Rows the sweep never writes (critical_P_d nan with crossed=1, crossed=7, n_runs=-3) are run
+    again, each said in one line naming the row and the cell; a row keyed nan and one of another
+    range are dropped, said so; the result is that of a run that was not tampered with."""
+    out = tmp_path / 'f.csv'
+    argv = ['critical-force', *FRICTION, *QUICK]
+    assert cli_main(*argv, '--csv', out) == 0
+    ref = csv_rows(out)
+    assert [r['crossed'] for r in ref] == ['1', '1', '1'], ref
+    tampered = [{**ref[0], 'critical_P_d': 'nan'}, {**ref[1], 'crossed': '7'},
+                {**ref[2], 'n_runs': '-3'}, {**ref[2], 'value': 'nan'}, {**ref[1], 'value': '0.9'}]
+    with out.open('w', newline='') as fh:
+        w = csv.DictWriter(fh, list(ref[0]))
+        w.writeheader()
+        w.writerows(tampered)
+    capsys.readouterr()
+    assert cli_main(*argv, '--csv', out, '--resume') == 0
+    err = capsys.readouterr()
+    lines = err.err.strip().splitlines()
+    assert "f.csv line 2 (value = 0.15): critical_P_d 'nan' with crossed=1 is not a force > 0; " \
+           'the point runs again' in lines, lines
+    assert "f.csv line 3 (value = 0.2): crossed '7' is neither 0 nor 1; the point runs again" in lines
+    assert "f.csv line 4 (value = 0.25): n_runs '-3' is not a count of runs >= 1; the point runs " \
+           'again' in lines
+    assert "f.csv line 5 (value = 'nan'): not a point of the grid; dropped" in lines
+    assert 'f.csv line 6 (value = 0.9): not a point of the grid of this sweep; dropped' in lines
+    assert '3 points (3 run now)' in err.out
+    assert without_timing(csv_rows(out)) == without_timing(ref)

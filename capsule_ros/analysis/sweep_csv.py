@@ -8,20 +8,32 @@ must have the same, else it is refused, and it skips the points that are already
 in the file without an error (points that failed are run again).  When the sweep
 completes, the file is rewritten in grid order, one row per point (the last one
 written for it).
+
+A resumed row counts as done only when every cell of it is one the sweep writes
+(:func:`check_row`: ``crossed`` 0 or 1, ``critical_P_d`` a finite force > 0 when
+crossed and NaN when not, a known ``label_before`` with its ``family``, ``n_runs``
+a count >= 1 ...); a row that is not is run again, said on stderr in one line naming
+the row and the cell.  Rows whose key is not a point of the sweep's grid (a NaN
+key, a value of another range) are dropped from the rewritten file, each said in one
+line.  The grid is what :meth:`SweepCSV.done` is asked about (and what is appended),
+or what :meth:`SweepCSV.declare_grid` names.
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
+import math
 import os
+import re
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..model.params import ParameterError
 
-__all__ = ['SweepCSV', 'settings_path', 'SETTINGS_SUFFIX']
+__all__ = ['SweepCSV', 'settings_path', 'check_row', 'SETTINGS_SUFFIX']
 
 SETTINGS_SUFFIX = '.settings.json'
 
@@ -58,6 +70,78 @@ def _write_atomic(path: Path, text: str) -> None:
         raise
 
 
+_LABEL = re.compile(r'P-([1-9][0-9]*)-([0-9]+)-([0-9]+)')
+
+
+def _float(row: Mapping[str, str], name: str) -> float:
+    text = row.get(name)
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} {text!r} is not a number') from None
+
+
+def _label_problem(label: str) -> str | None:
+    if label in ('none', 'irregular') or _LABEL.fullmatch(label):
+        return None
+    return f"label_before {label!r} is not a motion class (P-l-m-n, 'irregular' or 'none')"
+
+
+def check_row(row: Mapping[str, str], key_columns: Sequence[str] = ()) -> str | None:
+    """Why the cells of a finished (error-free) critical-force row are not ones the sweep writes,
+    naming the first bad cell; None when they all are.  Columns the row does not have are not
+    checked, so this fits the curve's header and a map's (``cpu_s``, two key columns) alike."""
+    from .classify import family_of_label
+    try:
+        for name in key_columns:
+            v = _float(row, name)
+            if not math.isfinite(v):
+                return f'{name} {row[name]!r} is not a finite value'
+        crossed = None
+        if 'crossed' in row:
+            if row['crossed'] not in ('0', '1'):
+                return f"crossed {row['crossed']!r} is neither 0 nor 1"
+            crossed = row['crossed'] == '1'
+        if 'critical_P_d' in row:
+            crit = _float(row, 'critical_P_d')
+            if crossed and not (math.isfinite(crit) and crit > 0):
+                return f"critical_P_d {row['critical_P_d']!r} with crossed=1 is not a force > 0"
+            if crossed is False and not math.isnan(crit):
+                return f"critical_P_d {row['critical_P_d']!r} with crossed=0 (not crossed) is not nan"
+        label = row.get('label_before')
+        if label is not None:
+            why = _label_problem(label)
+            if why:
+                return why
+            if 'family' in row and row['family'] != family_of_label(label):
+                return (f"family {row['family']!r} is not that of label_before {label!r} "
+                        f'({family_of_label(label)})')
+        if 'P_d_before' in row:
+            before = _float(row, 'P_d_before')
+            if label == 'none' and not math.isnan(before):
+                return f"P_d_before {row['P_d_before']!r} with label_before 'none' is not nan"
+            if label not in (None, 'none') and not (math.isfinite(before) and before >= 0):
+                return f"P_d_before {row['P_d_before']!r} is not a force >= 0"
+            if crossed and math.isfinite(before) and not before < crit:
+                return f"P_d_before {row['P_d_before']!r} is not below critical_P_d {row['critical_P_d']!r}"
+        if 'n_runs' in row:
+            text = row['n_runs']
+            if not re.fullmatch(r'[0-9]+', text or '') or int(text) < 1:
+                return f'n_runs {text!r} is not a count of runs >= 1'
+        for name in ('wall_s', 'cpu_s'):
+            if name in row:
+                v = _float(row, name)
+                if not (math.isnan(v) or (math.isfinite(v) and v >= 0)):
+                    return f'{name} {row[name]!r} is not a time >= 0'
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 class SweepCSV:
     """Rows keyed by the values of ``key_columns`` (floats), appended as they come.
 
@@ -77,6 +161,12 @@ class SweepCSV:
         self.resumed = resume and self.path.exists()
         self._keep = 0            # bytes of the resumed file to keep (up to its last full row)
         self._fh = None
+        #: resumed rows whose cells are not ones the sweep writes: key -> the line saying so
+        self._bad: dict[tuple[float, ...], str] = {}
+        #: the points of the sweep (asked about by done(), appended, declared); None: not known
+        self._grid: set[tuple[float, ...]] | None = None
+        #: where each resumed row was (its row number in the file), for the lines said
+        self._where: dict[tuple[float, ...], str] = {}
         if self.resumed:
             self._load()
 
@@ -104,11 +194,30 @@ class SweepCSV:
         if not lines or next(csv.reader(lines[:1])) != self.header:
             raise ParameterError(f'cannot resume {self.path}: its header is not '
                                  f'{",".join(self.header)}')
-        for row in csv.DictReader(lines):
+        reader = csv.DictReader(lines)
+        for row in reader:
+            where = f'{self.path.name} line {reader.line_num}'
             try:
-                self.rows[self.key(row)] = row
+                key = self.key(row)
             except (KeyError, TypeError, ValueError):
-                continue                            # a damaged row: its point runs again
+                key = None
+            if key is None or not all(math.isfinite(v) for v in key):
+                shown = ', '.join(f'{c} = {row.get(c)!r}' for c in self.key_columns)
+                _say(f'{where} ({shown}): not a point of the grid; dropped')
+                continue
+            self._bad.pop(key, None)
+            self.rows[key] = row                    # the last row of a point wins
+            self._where[key] = f"{where} ({', '.join(f'{c} = {row[c]}' for c in self.key_columns)})"
+            if row.get('error'):
+                continue                            # failed: its point runs again anyway
+            if None in row or None in row.values():     # DictReader: extra cells / missing ones
+                n = len(row.get(None) or ()) + sum(v is not None for k, v in row.items() if k is not None)
+                why = f'{n} cells, not {len(self.header)}'
+            else:
+                why = check_row(row, self.key_columns)
+            if why:
+                self._bad[key] = f'{self._where[key]}: {why}; the point runs again'
+                del self.rows[key]
 
     def open(self) -> 'SweepCSV':
         """Start writing (idempotent)."""
@@ -129,10 +238,30 @@ class SweepCSV:
     def key(self, row: Mapping[str, str]) -> tuple[float, ...]:
         return tuple(float(row[c]) for c in self.key_columns)
 
+    def declare_grid(self, keys) -> None:
+        """The points of the sweep: say at once which resumed rows run again and which are not on
+        the grid (dropped when the file is rewritten).  Optional: :meth:`done` learns the grid too."""
+        for key in keys:
+            self.done(key)
+        for key in sorted(set(self.rows) - self._grid):
+            self._drop(key)
+
     def done(self, key: Sequence[float]) -> bool:
-        """True when the point is in the file without an error."""
-        row = self.rows.get(tuple(float(v) for v in key))
+        """True when the point is in the file without an error and with cells the sweep writes
+        (a resumed row that has other cells is said once on stderr and runs again)."""
+        key = tuple(float(v) for v in key)
+        if self._grid is None:
+            self._grid = set()
+        self._grid.add(key)
+        line = self._bad.pop(key, None)
+        if line:
+            _say(line)
+        row = self.rows.get(key)
         return row is not None and not row.get('error')
+
+    def _drop(self, key: tuple[float, ...]) -> None:
+        self.rows.pop(key, None)
+        _say(f'{self._where.get(key, key)}: not a point of the grid of this sweep; dropped')
 
     def append(self, values: Sequence[Any]) -> dict[str, str]:
         """Write one row (``str`` of each value) and flush it to the file."""
@@ -143,7 +272,10 @@ class SweepCSV:
         self._writer.writerow(cells)
         self._fh.flush()
         row = dict(zip(self.header, cells))
-        self.rows[self.key(row)] = row
+        key = self.key(row)
+        self.rows[key] = row
+        if self._grid is not None:
+            self._grid.add(key)
         return row
 
     def close(self) -> None:
@@ -151,8 +283,12 @@ class SweepCSV:
             self._fh.close()
 
     def finish(self) -> None:
-        """Close, and rewrite the file in key order with one row per point."""
+        """Close, and rewrite the file in key order with one row per point (of the grid, when it
+        is known: other rows are dropped, each said on stderr)."""
         self.close()
+        if self._grid is not None:
+            for key in sorted(set(self.rows) - self._grid):
+                self._drop(key)
         lines = [self.header] + [[row.get(c, '') for c in self.header]
                                  for _, row in sorted(self.rows.items())]
         buf = io.StringIO(newline='')
