@@ -364,3 +364,35 @@ def test_recorder_lead_holds_the_clock_back(tmp_path, probe, procs):
     assert play.wait(30) == 0
     assert 'no progress from capsule_recorder' in play.out_path.read_text() + \
         play.err_path.read_text()
+
+
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of process ``pid`` from /proc [s]."""
+    import os
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def test_loop_of_a_zero_duration_bag_is_bounded_in_rate_and_cpu(tmp_path, probe, procs):
+    """One message (zero duration) with loop:=true: republished at most 1 / LOOP_MIN_PERIOD times
+    per second (it spun at 98 % CPU), measured as publications received and CPU time of the
+    replay process over the same wall interval -- generous ratios, not times."""
+    from std_msgs.msg import Float64
+
+    from capsule_ros.nodes.replay import LOOP_MIN_PERIOD
+    bag = write_seq_bag(tmp_path / 'one.mcap', 1, 0.0, topics=('/rt/seq',))
+    seq = probe.collect('/rt/seq', Float64, qos=100000, keep=lambda m: m.data)
+    play = replay(tmp_path, bag, loop=True, min_subscribers=1, publish_clock=False)
+    procs.append(play)
+    seq.wait_count(3, timeout=60)                     # looping
+    n0, t0, cpu0 = len(seq), time.monotonic(), _cpu_seconds(play.pid)
+    seq.wait_count(n0 + 20, timeout=120)
+    n1, t1, cpu1 = len(seq), time.monotonic(), _cpu_seconds(play.pid)
+    wall = t1 - t0
+    assert n1 - n0 <= 2 * wall / LOOP_MIN_PERIOD + 10, f'{n1 - n0} publications in {wall:.2f} s'
+    assert (cpu1 - cpu0) / wall < 0.5, f'{cpu1 - cpu0:.2f} s of CPU in {wall:.2f} s of wall time'
+    assert set(seq.snapshot()) == {0.0}
+    assert play.alive()
+    assert play.stop() == 0
+    out = play.out_path.read_text() + play.err_path.read_text()
+    assert out.count('at most 10 times per second') == 1, out

@@ -30,6 +30,11 @@ before playing; 0 = do not wait), ``exit_at_end`` (default true: leave once
 everything is played and acknowledged).  ``rate`` and ``loop`` may be changed
 while playing.
 
+Looping: the next pass starts when the last message of a pass is out, but never sooner than
+:data:`LOOP_MIN_PERIOD` (0.1 s) of wall time after the start of the pass before; a recording
+of zero duration (one message, all at one log time, or nothing to play) is so republished at
+most 10 times per second instead of in a busy loop (said once in a warning).
+
 Services (std_srvs/Trigger): ``capsule_replay/pause``, ``capsule_replay/resume``.
 """
 from __future__ import annotations
@@ -65,6 +70,9 @@ NODE_NAME = REPLAY_NODE
 CLOCK_TOPIC = CLOCK
 PROGRESS_TOPIC = '/capsule_recorder/progress'
 MAX_RATE = 1000.0
+#: the shortest wall time of one pass of a loop [s]: a zero-duration recording loops at most
+#: 1 / LOOP_MIN_PERIOD times per second
+LOOP_MIN_PERIOD = 0.1
 
 
 def _normalize(topic: str) -> str:
@@ -253,12 +261,23 @@ class Replay(Node):
         try:
             if self._min_subs and not self._wait_for_subscribers():
                 return
+            short_said = False
             while not self._stop:
+                started = time.monotonic()
                 self._play_once()
                 if self._stop or not self._loop:
                     break
                 with self._cv:
-                    self._anchor_bag = None  # next pass starts at once, timed afresh
+                    self._anchor_bag = None  # next pass timed afresh
+                    # ... but not sooner than LOOP_MIN_PERIOD after this one started
+                    deadline = started + LOOP_MIN_PERIOD
+                    if time.monotonic() < deadline and not short_said:
+                        short_said = True
+                        self.get_logger().warning(
+                            f'loop: a pass of {self._path.name} takes less than {LOOP_MIN_PERIOD:g} s '
+                            f'(zero duration?): playing it at most {1 / LOOP_MIN_PERIOD:g} times per second')
+                    while not self._stop and (left := deadline - time.monotonic()) > 0:
+                        self._cv.wait(timeout=left)
             if not self._stop:
                 self._drain()
                 self.get_logger().info(f'done: published {self.published} messages')
