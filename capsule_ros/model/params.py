@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 __all__ = [
     'Fold', 'CapsuleParams', 'ParameterError', 'PARAMETER_SPECS',
-    'ParamSpec', 'TABLE1',
+    'ParamSpec', 'TABLE1', 'MAX_FOLDS', 'check_fold_count',
 ]
 
 
@@ -141,8 +141,19 @@ MAX_PENETRATION = 1.0
 #: widest fold accepted [m] (intestinal folds are mm wide; the map spans the fold at 10 um steps)
 MAX_HALF_WIDTH = 0.05
 _SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
-#: the most folds that fit in MAX_CONTACT_SPAN (each spans at least 2 R of the smallest capsule)
+#: the most folds a parameter set may have: those that fit in MAX_CONTACT_SPAN (each spans at
+#: least 2 R of the smallest capsule), 10000.  Counted before anything is built or read
+#: (:func:`check_fold_count`; the parameters file's lists are counted before YAML builds them,
+#: :func:`capsule_ros.config.read_yaml`): 100,000 folds took 30 s and 387 MB to be refused
 MAX_FOLDS = int(MAX_CONTACT_SPAN / (2.0 * _SPEC_BY_NAME['capsule.radius'].lo))
+
+
+def check_fold_count(count: int, what: str = 'folds') -> int:
+    """Refuse more than :data:`MAX_FOLDS` folds: one line naming the count and the limit."""
+    if count > MAX_FOLDS:
+        raise ParameterError(f'{what}: {count} folds, more than the limit of {MAX_FOLDS} (the '
+                             f'folds that fit in the contact span of {MAX_CONTACT_SPAN:g} m)')
+    return count
 
 #: Table 1 fold (x_b = 12.66 mm, h = 1.67 mm, w = 1.665 mm).
 DEFAULT_FOLD = Fold(12.66e-3, 1.67e-3, 1.665e-3)
@@ -175,6 +186,7 @@ class CapsuleParams:
             spec.check(getattr(self, spec.attr))
         if not isinstance(self.folds, (tuple, list)):
             raise ParameterError(f'folds must be a tuple of Fold objects, got {show(self.folds)}')
+        check_fold_count(len(self.folds))
         object.__setattr__(self, 'folds', tuple(self.folds))
         for f in self.folds:
             if not isinstance(f, Fold):
@@ -285,21 +297,20 @@ class CapsuleParams:
                 missing = sorted(set(FOLD_KEYS) - set(present))
                 raise ParameterError(
                     f'folds need all of {", ".join(FOLD_KEYS)}; missing {", ".join(missing)}')
-            cols = []
+            raw = []
             for key in FOLD_KEYS:
                 col = values[key]
                 if isinstance(col, (int, float)) and not isinstance(col, bool):
                     col = [col]
                 if not isinstance(col, (list, tuple)):
                     raise ParameterError(f'{key} must be a list of numbers, got {show(col)}')
-                cols.append([number(key, v) for v in col])
-            if len({len(c) for c in cols}) != 1:
+                check_fold_count(len(col), key)   # counted before anything is built
+                raw.append(col)
+            if len({len(c) for c in raw}) != 1:
                 raise ParameterError(
                     'folds.position, folds.height and folds.half_width must have the same '
-                    f'length, got {[len(c) for c in cols]}')
-            if len(cols[0]) > MAX_FOLDS:   # before building them: a hostile list can be huge
-                raise ParameterError(f'folds: {len(cols[0])} folds, more than the {MAX_FOLDS} that fit '
-                                     f'in the contact span of {MAX_CONTACT_SPAN:g} m')
+                    f'length, got {[len(c) for c in raw]}')
+            cols = [[number(key, v) for v in col] for key, col in zip(FOLD_KEYS, raw)]
             kwargs['folds'] = tuple(Fold(x, h, w) for x, h, w in zip(*cols))
         elif strict:
             raise ParameterError('missing parameters folds.position/height/half_width')
