@@ -396,3 +396,40 @@ def test_loop_of_a_zero_duration_bag_is_bounded_in_rate_and_cpu(tmp_path, probe,
     assert play.stop() == 0
     out = play.out_path.read_text() + play.err_path.read_text()
     assert out.count('at most 10 times per second') == 1, out
+
+
+def test_a_topic_of_several_types_is_refused_by_name_and_the_rest_played(tmp_path, probe, procs):
+    """/capsule/state in two JointState channels and a String one: not played (one warning naming
+    it and its types; it was played as String, JointState bytes included); /rt/two, two Float64
+    channels, is played whole on one publisher; the other topics as recorded."""
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    from offline_recording import write_offline_recording
+    from test_hostile_files import write_multichannel
+
+    from capsule_ros.bag import read_raw_messages, summary
+    plain = tmp_path / 'plain.mcap'
+    write_offline_recording(plain, duration=0.1)
+    bag = write_multichannel(tmp_path / 'multi.mcap', plain, extra_float_channels=True)
+    info = summary(bag)
+    n_force = info.topics['/coil/force'].message_count
+    n_state = sum(1 for m in read_raw_messages(bag, '/capsule/state') if m.type == 'sensor_msgs/msg/JointState')
+    two = probe.collect('/rt/two', Float64, qos=1000, keep=lambda m: m.data)
+    force = probe.collect('/coil/force', WrenchStamped, qos=1000, keep=lambda m: m.wrench.force.x)
+    play = replay(tmp_path, bag, rate=5.0, start_paused=True, publish_clock=False)
+    procs.append(play)
+    wait_until(lambda: two.sub.get_publisher_count() >= 1 and force.sub.get_publisher_count() >= 1,
+               30, 'the replay matched')
+    assert probe.node.count_publishers('/capsule/state') == 0
+    assert probe.call(Trigger, '/capsule_replay/resume').success
+    assert sorted(two.wait_count(20, timeout=60)) == [float(j) for j in range(20)]
+    assert len(force.wait_count(n_force, timeout=60)) == n_force
+    assert play.wait(60) == 0
+    out = play.output()
+    lines = [ln for ln in out.splitlines() if 'topic /capsule/state' in ln]
+    assert len(lines) == 1 and f'sensor_msgs/msg/JointState ({n_state} messages)' in lines[0] \
+        and 'channels of 2 types' in lines[0] and 'std_msgs/msg/String (5 messages)' in lines[0] \
+        and 'not played' in lines[0], out
+    assert 'Traceback' not in out

@@ -66,6 +66,8 @@ class Recording:
     #: (t, x_r, v_r) of ``force_change`` events, when the recording has them
     edge_states: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     notes: list[str] = field(default_factory=list)
+    #: messages per (topic, type) of every channel seen (a topic may have several types)
+    channels: dict[tuple[str, str], int] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------ parameters of the run
@@ -194,28 +196,45 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
     log_lo = log_hi = None
     truncated = []
     renamed = False
+    channels: dict[tuple[str, str], int] = {}
+    #: topics read whose channels have other types only, in some file: topic -> those types
     wrong_type: dict[str, str] = {}
+    good_type: set[str] = set()          # topics read with a channel of the expected type
+    ignored: dict[tuple[str, str], int] = {}   # (topic, other type) -> messages left out
     for p in paths:
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
-            info = summary(p)   # cheap next to decoding: types, counts, times of every topic
+            info = summary(p)   # cheap next to decoding: types, counts, times of every channel
         for name, ts in info.topics.items():
             topics.setdefault(name, ts.type)
             if ts.message_count:
                 counts[name] = counts.get(name, 0) + ts.message_count
-            if name in EXPECTED_TYPES and ts.type != EXPECTED_TYPES[name]:
-                wrong_type[name] = ts.type
+        for ch in info.channels:
+            channels[(ch.topic, ch.type)] = channels.get((ch.topic, ch.type), 0) + ch.message_count
+        # per (topic, type): the channels of the expected type are read, the others left out
+        for name, expected in EXPECTED_TYPES.items():
+            kinds = info.types_of(name)
+            if not kinds:
+                continue
+            if expected in kinds:
+                good_type.add(name)
+                for kind, n in kinds.items():
+                    if kind != expected and n:
+                        ignored[(name, kind)] = ignored.get((name, kind), 0) + n
+            else:
+                wrong_type[name] = ' | '.join(sorted(kinds))
         wanted = [t for t in (STATE_TOPIC, COIL_TOPIC, IMPACTS_TOPIC, PARAM_EVENTS_TOPIC)
-                  if t not in wrong_type] + sorted(extra)
+                  if t in good_type or t not in wrong_type] + sorted(extra)
         if info.start_ns is not None:
             log_lo = info.start_ns if log_lo is None else min(log_lo, info.start_ns)
             log_hi = info.end_ns if log_hi is None else max(log_hi, info.end_ns)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter('always')
-            for topic, log_ns, msg in read_messages(p, topics=wanted):
+            expect = {t: EXPECTED_TYPES[t] for t in wanted if t in EXPECTED_TYPES}
+            for topic, log_ns, msg in read_messages(p, topics=wanted, types=expect):
                 if topic in extras:
                     extras[topic].append((log_ns, msg))
-                if isinstance(msg, (bytes, bytearray)) or topic in wrong_type:
+                if isinstance(msg, (bytes, bytearray)) or topic not in expect:
                     continue
                 if topic == STATE_TOPIC:
                     n = tuple(msg.name)
@@ -250,12 +269,16 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             elif 'cannot decode' not in str(w.message):
                 warnings.warn(w.message, w.category)
     where = paths[0] if len(paths) == 1 else f'{paths[0]} (+{len(paths) - 1} split files)'
+    wrong_type = {k: v for k, v in wrong_type.items() if k not in good_type}
     if STATE_TOPIC in wrong_type:
         raise AnalysisError(f'{where}: {STATE_TOPIC} is of type {wrong_type[STATE_TOPIC] or "unknown"}, '
                             f'not {EXPECTED_TYPES[STATE_TOPIC]}: not a recording of {SIMULATOR_NODE}')
     for name, kind in sorted(wrong_type.items()):
         warnings.warn(f'{where}: {name} is of type {kind or "unknown"}, not {EXPECTED_TYPES[name]}; '
                       'ignored')
+    for (name, kind), n in sorted(ignored.items()):
+        warnings.warn(f'{where}: {name} has {n} messages of type {kind or "unknown"} besides '
+                      f'{EXPECTED_TYPES[name]}: those left out, the {EXPECTED_TYPES[name]} channels read')
     if names is None:
         seen = ', '.join(sorted(counts)) or 'none'
         raise AnalysisError(f'{where}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
@@ -305,7 +328,8 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
         impacts={k: np.asarray(v) for k, v in imp.items()} if IMPACTS_TOPIC in topics else None,
         sim_params=params_from_events(events), topics=topics, counts=counts,
         wall_duration=((log_hi - log_lo) * 1e-9) if log_lo is not None else 0.0,
-        truncated='; '.join(truncated) or None, messages=extras, paths=paths, notes=notes)
+        truncated='; '.join(truncated) or None, messages=extras, paths=paths, notes=notes,
+        channels=channels)
     if renamed:
         warnings.warn(f'{where}: {STATE_TOPIC} changed its list of names; later messages ignored')
     return rec

@@ -27,7 +27,7 @@ def _s(v: float | None) -> str:
 def format_summary(s: Summary, rec: Recording | None = None, params_source: str = '',
                    per_topic: bool = False) -> str:
     """Human-readable summary (what ``capsule-ros analyze`` prints); ``per_topic``: add the
-    message count and type of every topic of the recording."""
+    message count of every (topic, type) of the recording -- every channel type of a topic."""
     lines = []
     if rec is not None:
         files = '' if len(rec.paths) <= 1 else f' and {len(rec.paths) - 1} more split file(s)'
@@ -74,8 +74,10 @@ def format_summary(s: Summary, rec: Recording | None = None, params_source: str 
         lines.append(f'note: {note}')
     if per_topic and rec is not None:
         lines.append('messages per topic:')
-        for name in sorted(rec.topics):
-            lines.append(f'  {name:32s} {rec.counts.get(name, 0):8d}  {rec.topics[name]}')
+        # one line per (topic, type): a topic with channels of several types has a line for each
+        per_type = rec.channels or {(name, kind): rec.counts.get(name, 0) for name, kind in rec.topics.items()}
+        for (name, kind), n in sorted(per_type.items()):
+            lines.append(f'  {name:32s} {n:8d}  {kind}')
     return '\n'.join(lines)
 
 

@@ -15,7 +15,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, NamedTuple
+from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
 import yaml
 from mcap.exceptions import McapError
@@ -64,6 +64,7 @@ class TopicSummary:
     schema_text: str = ''
     offered_qos_profiles: list[dict] = field(default_factory=list)
     type_hash: str = ''
+    channel_id: int = -1   #: the MCAP channel (-1: several channels of one type merged)
 
 
 @dataclass
@@ -78,9 +79,24 @@ class BagSummary:
     start_ns: int | None = None
     end_ns: int | None = None
     chunk_count: int = 0
+    #: one per topic: its channel, or its channels merged (counts summed, QoS offers joined);
+    #: a topic whose channels have different types has them all in ``type``, joined by `` | ``
     topics: dict[str, TopicSummary] = field(default_factory=dict)
+    #: every channel, in file order (a topic may have several, even of different types)
+    channels: list[TopicSummary] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)  # MCAP Metadata records
     rosbag2: dict | None = None  # parsed "rosbag2"/"serialized_metadata" (None after a crash)
+
+    def channels_of(self, topic: str) -> list[TopicSummary]:
+        """The channels of ``topic`` in file order."""
+        return [c for c in self.channels if c.topic == topic]
+
+    def types_of(self, topic: str) -> dict[str, int]:
+        """Message type -> messages, over the channels of ``topic``."""
+        out: dict[str, int] = {}
+        for c in self.channels_of(topic):
+            out[c.type] = out.get(c.type, 0) + c.message_count
+        return out
 
     @property
     def duration_ns(self) -> int:
@@ -177,11 +193,18 @@ def _normalize_topics(topics: Iterable[str] | str | None) -> set[str] | None:
     return {t if t.startswith('/') else '/' + t for t in topics}
 
 
+def _normalize_types(types: Mapping[str, str] | None) -> dict[str, str]:
+    return {t if t.startswith('/') else '/' + t: v for t, v in (types or {}).items()}
+
+
 def read_raw_messages(path: str | os.PathLike,
-                      topics: Iterable[str] | str | None = None) -> Iterator[RawBagMessage]:
-    """Undecoded messages (CDR bytes) of ``topics`` (None = all) in file order."""
+                      topics: Iterable[str] | str | None = None,
+                      types: Mapping[str, str] | None = None) -> Iterator[RawBagMessage]:
+    """Undecoded messages (CDR bytes) of ``topics`` (None = all) in file order; ``types``
+    (topic -> message type) keeps, on the topics it names, only the channels of that type."""
     scan = _Scan(Path(path))
     wanted = _normalize_topics(topics)
+    only = _normalize_types(types)
     count = 0
     for record in scan.records():
         if type(record) is not Message:
@@ -190,6 +213,8 @@ def read_raw_messages(path: str | os.PathLike,
         if channel is None or (wanted is not None and channel.topic not in wanted):
             continue
         schema = scan.schemas.get(channel.schema_id)
+        if channel.topic in only and (schema.name if schema else '') != only[channel.topic]:
+            continue
         count += 1
         yield RawBagMessage(channel.topic, record.log_time, record.publish_time, record.sequence,
                             schema.name if schema else '', record.data)
@@ -197,14 +222,16 @@ def read_raw_messages(path: str | os.PathLike,
 
 
 def read_messages(path: str | os.PathLike,
-                  topics: Iterable[str] | str | None = None) -> Iterator[BagMessage]:
+                  topics: Iterable[str] | str | None = None,
+                  types: Mapping[str, str] | None = None) -> Iterator[BagMessage]:
     """``(topic, log_time_ns, msg)`` for the messages of ``topics`` (None = all), in file order.
 
     ``msg`` is decoded from the embedded ``ros2msg`` schema (attribute access like
     the ROS message: ``msg.wrench.force.x``).  A message whose channel has no
     usable schema is yielded as its raw bytes (with a warning once per topic).
-    Topic names may omit the leading ``/``.  Raises :class:`NotMcapError` for a
-    non-MCAP file; warns :class:`TruncatedBagWarning` after the last readable
+    Topic names may omit the leading ``/``.  ``types`` (topic -> message type): on the topics
+    it names, only the channels of that type are read (a topic may have channels of several
+    types).  Raises :class:`NotMcapError` for a non-MCAP file; warns :class:`TruncatedBagWarning` after the last readable
     message of a damaged file.
     """
     from mcap_ros2.decoder import DecoderFactory
@@ -212,6 +239,7 @@ def read_messages(path: str | os.PathLike,
     factory = DecoderFactory()
     scan = _Scan(Path(path))
     wanted = _normalize_topics(topics)
+    only = _normalize_types(types)
     decoders: dict[int, Any] = {}
     undecodable: dict[str, int] = {}
     count = 0
@@ -225,6 +253,9 @@ def read_messages(path: str | os.PathLike,
                 decoders[record.channel_id] = False
                 continue
             schema = scan.schemas.get(channel.schema_id)
+            if channel.topic in only and (schema.name if schema else '') != only[channel.topic]:
+                decoders[record.channel_id] = False
+                continue
             try:
                 fn = factory.decoder_for(channel.message_encoding, schema)
             except Exception as exc:  # schema text not parsable
@@ -288,7 +319,8 @@ def summary(path: str | os.PathLike) -> BagSummary:
                 message_encoding=record.message_encoding,
                 schema_encoding=schema.encoding if schema else '',
                 schema_text=schema.data.decode('utf-8', 'replace') if schema else '',
-                offered_qos_profiles=qos, type_hash=meta.get('topic_type_hash', ''))
+                offered_qos_profiles=qos, type_hash=meta.get('topic_type_hash', ''),
+                channel_id=record.id)
         elif kind is Header:
             out.profile, out.library = record.profile, record.library
         elif kind is Metadata:
@@ -296,7 +328,8 @@ def summary(path: str | os.PathLike) -> BagSummary:
     out.complete = scan.complete
     out.stop_reason = scan.stop_reason
     out.readable_bytes = scan.readable_bytes
-    out.topics = {ts.topic: ts for ts in topics.values()}
+    out.channels = list(topics.values())
+    out.topics = _per_topic(out.channels)
     text = out.metadata.get('rosbag2', {}).get('serialized_metadata')
     if text:
         try:
@@ -304,6 +337,26 @@ def summary(path: str | os.PathLike) -> BagSummary:
         except (yaml.YAMLError, RecursionError):
             out.rosbag2 = None
     out.chunk_count = scan.chunk_count
+    return out
+
+
+def _per_topic(channels: list[TopicSummary]) -> dict[str, TopicSummary]:
+    """One summary per topic: a single channel as it is, several merged."""
+    import copy
+    out: dict[str, TopicSummary] = {}
+    for c in channels:
+        have = out.get(c.topic)
+        if have is None:
+            out[c.topic] = c
+            continue
+        if have.channel_id != -1:
+            have = out[c.topic] = copy.deepcopy(have)
+            have.channel_id = -1
+        have.message_count += c.message_count
+        have.offered_qos_profiles = have.offered_qos_profiles + c.offered_qos_profiles
+        kinds = have.type.split(' | ')
+        if c.type not in kinds:
+            have.type = ' | '.join(sorted(kinds + [c.type]))
     return out
 
 

@@ -13,6 +13,10 @@ gets a synthesized ``rosgraph_msgs/Clock`` holding each message's log time,
 published just before the message.  With ``publish_clock`` false ``/clock`` is
 treated like any other topic.
 
+A topic recorded in several channels of one type is played on one publisher; a topic whose
+channels have different types (a foreign or merged file) is not played, said in one warning
+naming the topic and its types, and the other topics are.
+
 QoS of each publisher: from the channel's recorded ``offered_qos_profiles``
 (reliable if any recorded publisher was, transient local if any was, the
 largest keep-last depth), else the default (reliable, volatile, keep last 10);
@@ -128,19 +132,28 @@ class Replay(Node):
         wanted = {_normalize(t) for t in topics}
         self._has_clock = CLOCK_TOPIC in info.topics and info.topics[CLOCK_TOPIC].message_count > 0
         self._pubs: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
         for name, ts in info.topics.items():
             selected = (not wanted or name in wanted or
                         (name == CLOCK_TOPIC and self._publish_clock))
             if not selected or ts.message_count == 0:
                 continue
+            kinds = {k: n for k, n in info.types_of(name).items() if n}
+            if len(kinds) > 1:   # one topic, one type in ROS: which would a subscriber get?
+                listed = ', '.join(f'{k or "unknown"} ({n} messages)' for k, n in sorted(kinds.items()))
+                self.get_logger().warning(f'topic {name}: recorded with channels of {len(kinds)} types, '
+                                          f'{listed}: not played')
+                continue
+            kind = next(iter(kinds))
             try:
-                msg_type = message_class(ts.type)
+                msg_type = message_class(kind)
             except (ImportError, AttributeError, ValueError) as exc:
-                self.get_logger().warning(f'topic {name}: type {ts.type!r} not importable ({exc}); '
+                self.get_logger().warning(f'topic {name}: type {kind!r} not importable ({exc}); '
                                           'not played')
                 continue
             self._pubs[name] = self.create_publisher(
                 msg_type, name, qos_for_offers(ts.offered_qos_profiles, 'publisher', depth=self._depth))
+            self._types[name] = kind
         missing = sorted(wanted - set(info.topics))
         if missing:
             self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
@@ -295,7 +308,7 @@ class Replay(Node):
         pace = self._lead > 0
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter('always', TruncatedBagWarning)
-            for m in read_raw_messages(self._path, topics=list(pubs)):
+            for m in read_raw_messages(self._path, topics=list(pubs), types=self._types):
                 if not self._wait_until_due(m.log_time_ns):
                     return
                 if clock_pub is not None and m.log_time_ns > last_clock:
