@@ -29,10 +29,18 @@ class ForceSchedule:
     flight from before a reset cannot leak into the new run.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, strict: bool = False) -> None:
         self.reset(epoch_ns=None)
         self.late_count = 0
         self.foreign_count = 0
+        self.stale_count = 0
+        #: the handshake is on (``coil_sync``): a stamp before the simulation time is *stale* and
+        #: ignored.  The simulation only got past it because a later stamp had arrived, and the
+        #: driver publishes in stamp order, so such a message is a re-send (the driver re-sends its
+        #: wave from 0 while /clock stays at 0, and a subscription queues those re-sends while
+        #: the simulator loads) or another publisher's, never news.  Without the handshake
+        #: (False) a past stamp is *late*: applied at once and counted.
+        self.strict = strict
 
     def reset(self, epoch_ns: int | None) -> None:
         self.times: list[int] = []
@@ -41,9 +49,10 @@ class ForceSchedule:
         self.epoch_ns = epoch_ns  # None: accept everything
 
     def receive(self, stamp_ns: int, value: float, now_ns: int) -> str:
-        """Add one message; returns 'ok', 'late' (stamp before now: applied at now), 'ignored'
-        (before the epoch message after a reset), 'duplicate' (a past edge known already, re-sent:
-        no effect) or 'foreign' (more than :data:`MAX_AHEAD_NS` ahead: refused)."""
+        """Add one message; returns 'ok', 'late' (stamp before now: applied at now), 'stale'
+        (stamp before now with :attr:`strict`: ignored), 'ignored' (before the epoch message after
+        a reset), 'duplicate' (a past edge known already, re-sent: no effect) or 'foreign' (more
+        than :data:`MAX_AHEAD_NS` ahead: refused)."""
         if stamp_ns > now_ns + MAX_AHEAD_NS:
             self.foreign_count += 1
             return 'foreign'
@@ -56,6 +65,9 @@ class ForceSchedule:
             i = bisect.bisect_right(self.times, stamp_ns) - 1
             if i >= 0 and self.times[i] == stamp_ns and self.values[i] == value:
                 return 'duplicate'   # an edge re-sent that is known already: nothing new
+            if self.strict:
+                self.stale_count += 1
+                return 'stale'
             status = 'late'
             self.late_count += 1
             stamp_ns = now_ns
