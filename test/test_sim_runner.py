@@ -29,6 +29,7 @@ class FakePort:
         self.rows: list[list[float]] = []
         self.clocks: list[int] = []
         self.events: list[dict] = []
+        self.controls: list[int] = []
         self.logs: list[tuple[str, str]] = []
         self.progress: int | None = None
         self.recorder = recorder
@@ -50,6 +51,10 @@ class FakePort:
     def publish_clock(self, t_ns):
         with self.lock:
             self.clocks.append(t_ns)
+
+    def publish_control(self, chunk, i):
+        with self.lock:
+            self.controls.append(int(chunk.ticks_ns[i]))
 
     def take_progress(self):
         return self.progress

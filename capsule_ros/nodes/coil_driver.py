@@ -17,6 +17,13 @@ Changes of ``amplitude``, ``frequency``, ``duty_cycle`` or ``enabled``
 the new wave starts a fresh period there (F_e = P_d for D*T, then 0).  Nothing
 already published is taken back.  A time jump backwards (simulator reset or
 restart) restarts the wave at the new time with a fresh period.
+
+Lockstep (``lockstep`` true, see :mod:`capsule_ros.sim.lockstep`): the driver also takes the
+controller's answers on ``coil/command`` (sensor_msgs/JointState: ``name`` a subset of
+``amplitude``, ``frequency``, ``duty_cycle``, ``position`` their values, ``header.stamp`` the
+control instant answered) and publishes no edge stamped after the pending control instant
+``t_k = k * control_period`` until the answer to it is in.  The answer governs from ``t_k`` on:
+a changed wave starts a fresh period exactly at ``t_k``; an unchanged one runs on.
 """
 from __future__ import annotations
 
@@ -24,7 +31,7 @@ import sys
 import time
 from typing import Any
 
-from ._common import finite_float, ns_to_time, prepare_environment, run_node
+from ._common import finite_float, ns_to_time, prepare_environment, run_node, stamp_ns
 from .params import declare, warn_unknown_overrides
 
 prepare_environment()
@@ -35,11 +42,14 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from ..model.params import ParameterError  # noqa: E402
-from ..sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE,  # noqa: E402
+from ..sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_COMMAND, COIL_DRIVER_NODE, COIL_DUTY_CYCLE,  # noqa: E402
                             COIL_FORCE, COIL_FREQUENCY, SIMULATOR_NODE)
+from ..sim.lockstep import (CONTINUE, DEFAULT_PERIOD, DEFAULT_TIMEOUT, PERIOD_RANGE, POLICIES,  # noqa: E402
+                            TIMEOUT_RANGE, WAIT, CommandError, LockstepGate, parse_command, period_ns)
 from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, check_value  # noqa: E402
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
@@ -75,6 +85,27 @@ class CoilDriver(Node):
                        'sim time between hold messages while F_e is constant [s]', lo=1e-4, hi=100.0)
         self.simulator_node = declare(self, 'simulator_node', SIMULATOR_NODE,
                                       'wait until this node subscribes coil/force (empty: any subscriber)')
+        self.lockstep = declare(self, 'lockstep', False,
+                                'lockstep: take the controller\'s answers on coil/command and publish no edge '
+                                'after the pending control instant until it is answered', read_only=True)
+        self.control_period = declare(self, 'control_period', DEFAULT_PERIOD,
+                                      'control instants t_k = k * control_period [s of sim time] (the '
+                                      'simulator\'s control_period)', lo=PERIOD_RANGE[0], hi=PERIOD_RANGE[1],
+                                      read_only=True)
+        timeout = declare(self, 'lockstep_timeout', DEFAULT_TIMEOUT,
+                          'wall seconds without an answer at a pending control instant before the '
+                          'controller is named (and, with lockstep_policy continue, the run goes on)',
+                          lo=TIMEOUT_RANGE[0], hi=TIMEOUT_RANGE[1])
+        policy = declare(self, 'lockstep_policy', WAIT,
+                         'a silent controller: "wait" (the run waits, named every lockstep_timeout) or '
+                         '"continue" (after lockstep_timeout the instant passes with the last command)',
+                         extra=' | '.join(POLICIES))
+        if policy not in POLICIES:
+            raise ValueError(f'parameter lockstep_policy: must be one of {", ".join(POLICIES)}, got {policy!r}')
+        self.gate = LockstepGate(period_ns(self.control_period), timeout, policy) if self.lockstep else None
+        self._applying_command = False
+        self._command_refused = 0
+        self._answers: dict[int, dict[str, float]] = {}   # control instant -> the answer taken
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
         warn_unknown_overrides(self)
@@ -85,7 +116,11 @@ class CoilDriver(Node):
         for name, topic in (('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY),
                             ('duty_cycle', COIL_DUTY_CYCLE)):
             self.create_subscription(Float64, topic, lambda m, n=name: self._on_topic(n, m.data), 10)
-        self.spin_pause = 0.001   # [s] between callbacks: bounds the /clock work (see spin_with)
+        if self.lockstep:   # depth: a controller that answers a burst of republished states loses none
+            self.create_subscription(JointState, COIL_COMMAND, self._on_command, 100)
+        # [s] between callbacks: bounds the /clock work (see spin_with); in lockstep an answer is
+        # taken at once (the pause would add to every control instant's round trip)
+        self.spin_pause = 0.0 if self.lockstep else 0.001
         self.matched = False
         self._last_match_check = 0.0
         self.last_now: int | None = None
@@ -101,7 +136,9 @@ class CoilDriver(Node):
         self.timer = self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'coil driver: P_d={amp} N, f={freq} Hz, D={duty}, enabled={on}; '
-            f'sim time={self.get_parameter("use_sim_time").value}')
+            f'sim time={self.get_parameter("use_sim_time").value}'
+            + (f'; lockstep every {self.control_period:g} s (answers on {COIL_COMMAND}, silent controller: '
+               f'{policy} after {timeout:g} s)' if self.lockstep else ''))
 
     # --- inputs --------------------------------------------------------------------
     def _on_topic(self, name: str, value: float) -> None:
@@ -126,6 +163,10 @@ class CoilDriver(Node):
                 except ParameterError as exc:
                     self.get_logger().warning(f'parameter {p.name}: refused value {p.value!r} ({exc})')
                     return SetParametersResult(successful=False, reason=str(exc))
+            elif p.name == 'lockstep_policy' and p.value not in POLICIES:
+                reason = f'lockstep_policy must be one of {", ".join(POLICIES)}, got {p.value!r}'
+                self.get_logger().warning(f'parameter {p.name}: refused value {p.value!r}')
+                return SetParametersResult(successful=False, reason=reason)
             elif p.name in ('lookahead', 'hold_interval'):
                 v = finite_float(p.value)
                 if v is None or v <= 0.0:
@@ -136,6 +177,13 @@ class CoilDriver(Node):
 
     def _applied(self, params: list[Any]) -> None:
         names = {p.name for p in params}
+        if self.gate is not None:
+            if 'lockstep_timeout' in names:
+                self.gate.timeout = float(self.get_parameter('lockstep_timeout').value)
+            if 'lockstep_policy' in names:
+                self.gate.policy = str(self.get_parameter('lockstep_policy').value)
+        if self._applying_command:
+            return   # a lockstep answer: switched at its control instant by _on_command
         if names & {'amplitude', 'frequency', 'duty_cycle', 'enabled'}:
             g = self.get_parameter
             wave = Wave(float(g('amplitude').value), float(g('frequency').value),
@@ -148,6 +196,86 @@ class CoilDriver(Node):
             self.max_ahead = int(self.get_parameter('max_ahead').value)
         if 'hold_interval' in names:
             self.schedule.hold_interval_ns = round(float(self.get_parameter('hold_interval').value) * NS)
+
+    def _current_wave(self) -> Wave:
+        g = self.get_parameter
+        return Wave(float(g('amplitude').value), float(g('frequency').value),
+                    float(g('duty_cycle').value), bool(g('enabled').value))
+
+    def _on_command(self, msg: JointState) -> None:
+        """Lockstep: the controller's answer to a ``capsule/control_state``."""
+        st = msg.header.stamp
+        if st.sec < 0 or st.nanosec >= NS:
+            self._refuse_command(f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time')
+            return
+        stamp = stamp_ns(st)
+        try:
+            values = parse_command(msg.name, msg.position)
+        except CommandError as exc:
+            self._refuse_command(f'stamped {stamp * 1e-9:.9f} s: {exc}; not taken as an answer')
+            return
+        pending = self.gate.pending_ns
+        status = self.gate.answer(stamp)
+        if status == 'repeated':
+            # the same answer again is the protocol (a republished state answered twice); another one
+            # is a second controller, or one that changed its mind: the first answer counts
+            if self._answers.get(stamp, values) != values:
+                self.get_logger().warning(
+                    f'coil/command: a different second answer to the control instant t = {stamp * 1e-9:.6f} s '
+                    f'ignored (the first counts; two controllers? {self.count_publishers(COIL_COMMAND)} '
+                    f'publisher(s) on {COIL_COMMAND})', throttle_duration_sec=2.0)
+            return
+        if status == 'not_pending':
+            self._refuse_command(f'stamp {stamp * 1e-9:.9f} s: not a pending control instant (pending: '
+                                 f't = {pending * 1e-9:.6f} s, control_period {self.control_period:g} s)')
+            return
+        self._answers[stamp] = values
+        while len(self._answers) > 64:   # the recent instants are enough to tell a repeat
+            del self._answers[next(iter(self._answers))]
+        changes = []
+        for name, value in values.items():
+            try:
+                v = check_value(name, value)
+            except ParameterError as exc:
+                self.get_logger().warning(f'coil/command: refused {name} = {value!r} at t = {stamp * 1e-9:.6f} s '
+                                          f'({exc}); keeping {self.get_parameter(name).value!r}')
+                continue
+            if v != self.get_parameter(name).value:
+                changes.append(Parameter(name, value=v))
+        if changes:
+            self._applying_command = True
+            try:
+                for res, p in zip(self.set_parameters(changes), changes):
+                    if not res.successful:
+                        self.get_logger().warning(f'coil/command: refused {p.name} = {p.value!r} ({res.reason})')
+            finally:
+                self._applying_command = False
+        if self.schedule.switch_at(stamp, self._current_wave()):
+            self.get_logger().info(f'lockstep: {self.schedule.wave} from t = {stamp * 1e-9:.6f} s',
+                                   throttle_duration_sec=1.0)
+        if self.matched and self.last_now is not None:
+            self._publish_edges(self.last_now)   # at once: the simulator waits for it
+
+    def _refuse_command(self, why: str) -> None:
+        self._command_refused += 1
+        self.get_logger().warning(f'coil/command: refused {why} ({self._command_refused} refused so far)',
+                                  throttle_duration_sec=1.0)
+
+    def _check_controller(self, now: int) -> None:
+        """Lockstep: name a controller that has not answered the pending instant in time."""
+        what = self.gate.check(now, time.monotonic())
+        if what is None:
+            return
+        t = (self.gate.pending_ns - (self.gate.period if what == 'continued' else 0)) * 1e-9
+        who = f'{self.count_publishers(COIL_COMMAND)} publisher(s) on {COIL_COMMAND}'
+        if what == 'waiting':
+            self.get_logger().warning(f'lockstep: no answer on {COIL_COMMAND} to the control instant t = {t:.6f} s '
+                                      f'for {self.gate.timeout:g} s: waiting ({who}; is the controller running?)')
+        else:
+            self.get_logger().warning(f'lockstep: no answer on {COIL_COMMAND} to the control instant t = {t:.6f} s '
+                                      f'for {self.gate.timeout:g} s: going on with the last command (lockstep_policy '
+                                      f'{CONTINUE}; {who}; {self.gate.continued} instant(s) passed unanswered)',
+                                      throttle_duration_sec=5.0)
 
     # --- output --------------------------------------------------------------------
     def _simulator_listening(self) -> bool:
@@ -173,9 +301,13 @@ class CoilDriver(Node):
                 return
             self.destroy_subscription(self._first_clock)
             self._first_clock = None
+            if self.gate is not None:
+                self.gate.restart(now)   # joining a running simulation: the next instant is pending
         if self.last_now is not None and now < self.last_now:
             self.get_logger().info(f'time jumped back to {now * 1e-9:.6f} s: wave restarts there')
             self.schedule.restart(now)
+            if self.gate is not None:
+                self.gate.restart(now)   # the control instants start again there
             self.matched = False
         elif self.last_now is not None and now > self.last_now:
             self.tick_ns = now - self.last_now   # the simulator's tick period, or more (clocks skipped)
@@ -199,7 +331,14 @@ class CoilDriver(Node):
             self.matched = self._simulator_listening()
             if not self.matched:
                 return
-        for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead, self.tick_ns):
+        if self.gate is not None:
+            self._check_controller(now)
+        self._publish_edges(now)
+
+    def _publish_edges(self, now: int) -> None:
+        limit = self.gate.pending_ns if self.gate is not None else None
+        for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead, self.tick_ns,
+                                                limit_ns=limit):
             ns_to_time(t_ns, self.msg.header.stamp)
             self.msg.wrench.force.x = value
             self.pub.publish(self.msg)

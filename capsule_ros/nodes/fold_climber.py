@@ -4,6 +4,11 @@ Uses only the public topics: it reads ``capsule/pose`` (progress) and
 ``capsule/resisting_force`` (``force.x`` = F_x, contact with a fold) and writes
 ``coil/amplitude``, ``coil/duty_cycle`` and ``coil/frequency``.  The rule is
 :class:`capsule_ros.sim.fold_climber.FoldClimber`; the parameters are its settings.
+
+With ``lockstep`` true it is a lockstep controller instead: it reads ``capsule/control_state``
+(``x_c`` and ``F_x`` at each control instant) and answers every one on ``coil/command`` (stamp
+copied; the whole command on the first answer and after a reset, an empty "no change" otherwise),
+so its run is the same on every machine.
 """
 from __future__ import annotations
 
@@ -17,10 +22,12 @@ prepare_environment()
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..sim.contract import (COIL_AMPLITUDE, COIL_DUTY_CYCLE, COIL_FREQUENCY, FOLD_CLIMBER_MODE,  # noqa: E402
-                            FOLD_CLIMBER_NODE, POSE, RESISTING_FORCE)
+from ..sim.contract import (COIL_AMPLITUDE, COIL_COMMAND, COIL_DUTY_CYCLE, COIL_FREQUENCY,  # noqa: E402
+                            CONTROL_STATE, FOLD_CLIMBER_MODE, FOLD_CLIMBER_NODE, POSE, RESISTING_FORCE,
+                            STATE_NAMES)
 from ..sim.fold_climber import ClimberSettings, FoldClimber  # noqa: E402
 
 _DOCS = {
@@ -57,10 +64,19 @@ class FoldClimberNode(Node):
         self.pub_duty = self.create_publisher(Float64, COIL_DUTY_CYCLE, 10)
         self.pub_freq = self.create_publisher(Float64, COIL_FREQUENCY, 10)
         self.pub_mode = self.create_publisher(String, FOLD_CLIMBER_MODE, 10)
-        self.create_subscription(PoseStamped, POSE, self._on_pose, 10)
-        self.create_subscription(WrenchStamped, RESISTING_FORCE, self._on_force, 10)
+        self.lockstep = declare(self, 'lockstep', False, 'answer capsule/control_state on coil/command '
+                                '(lockstep) instead of following capsule/pose and writing coil/*', read_only=True)
+        if self.lockstep:
+            self.pub_command = self.create_publisher(JointState, COIL_COMMAND, 100)
+            self._answer: JointState | None = None   # the latest answer (sent again to a republished state)
+            self._commanded: tuple[float, float, float] | None = None
+            self._ix, self._ifx = STATE_NAMES.index('x_c'), STATE_NAMES.index('F_x')
+            self.create_subscription(JointState, CONTROL_STATE, self._on_control_state, 100)
+        else:
+            self.create_subscription(PoseStamped, POSE, self._on_pose, 10)
+            self.create_subscription(WrenchStamped, RESISTING_FORCE, self._on_force, 10)
+            self.create_timer(0.1, self._republish)
         self.add_on_set_parameters_callback(self._on_set)
-        self.create_timer(0.1, self._republish)
         warn_unknown_overrides(self)
         self.get_logger().info(f'fold_climber: {self.logic.s}')
 
@@ -95,6 +111,35 @@ class FoldClimberNode(Node):
             return
         self.logic.update(t, self._x, f_x)
         self._send()
+
+    def _on_control_state(self, msg: JointState) -> None:
+        """Lockstep: answer the state of a control instant (the same answer to a republished one)."""
+        st = msg.header.stamp
+        answer = self._answer
+        if answer is not None and answer.header.stamp.sec == st.sec and answer.header.stamp.nanosec == st.nanosec:
+            self.pub_command.publish(answer)   # republished: our answer may have been lost
+            return
+        t = st.sec + 1e-9 * st.nanosec
+        try:
+            x_c, f_x = msg.position[self._ix], msg.position[self._ifx]
+        except IndexError:
+            self.get_logger().warning(f'{CONTROL_STATE}: refused a state with {len(msg.position)} values')
+            return
+        if answer is not None and t < answer.header.stamp.sec + 1e-9 * answer.header.stamp.nanosec:
+            self._commanded = None   # time went back (a reset): the next answer is whole
+        cmd = self.logic.update(t, x_c, f_x)
+        key = (cmd.amplitude, cmd.duty_cycle, cmd.frequency)
+        out = JointState()
+        out.header.stamp = st
+        if key != self._commanded:
+            out.name = ['amplitude', 'duty_cycle', 'frequency']
+            out.position = [float(v) for v in key]
+            self.pub_mode.publish(String(data=cmd.mode))
+            self.get_logger().info(f't = {t:.3f} s {cmd.mode}: amplitude {cmd.amplitude:.4f} N, duty '
+                                   f'{cmd.duty_cycle:.2f}, {cmd.frequency:g} Hz')
+            self._commanded = key
+        self._answer = out
+        self.pub_command.publish(out)
 
     def _send(self, force: bool = False) -> None:
         cmd = self.logic.command

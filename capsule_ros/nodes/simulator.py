@@ -50,6 +50,7 @@ from ..sim import contract  # noqa: E402
 from ..sim.contract import DERIV_INDEX, EVENT_VALUES, STATE_NAMES  # noqa: E402
 from ..sim.engine import NS, Chunk, SimCore, event_name, load_map  # noqa: E402
 from ..sim.force_schedule import MAX_AHEAD_NS  # noqa: E402
+from ..sim.lockstep import DEFAULT_PERIOD, PERIOD_RANGE, check_period, period_ns  # noqa: E402
 from ..sim.pacing import POLICIES, WAIT  # noqa: E402
 from ..sim.run_settings import MAX_RATE, MIN_RATE, MIN_RTF, RANGES  # noqa: E402
 from ..sim.runner import Settings, SimRunner  # noqa: E402
@@ -102,6 +103,7 @@ class Simulator(Node):
         self._physics_gen = 0
         self._physics_lock = threading.Lock()
         self._late_logged = 0.0
+        self._force_refused = 0
         self._recorder_first_seen: float | None = None
         self.runner: SimRunner | None = None
 
@@ -129,7 +131,8 @@ class Simulator(Node):
                 keeper.set()
         settings = Settings(rtf=self.rtf, sync=self.sync, lead=self.lead, policy=self.bp_policy,
                             end_time=self.end_time, rt_priority=self.rt_priority,
-                            wait_recorder=self.wait_recorder, recorder_name=contract.RECORDER_NODE)
+                            wait_recorder=self.wait_recorder, recorder_name=contract.RECORDER_NODE,
+                            control_period_ns=period_ns(self.control_period), lockstep=self.lockstep)
         self.runner = SimRunner(core, self, settings, clock_max_ns=-1 if self.wait_recorder else 0)
         self.runner.on_startup = self._report_startup
         self.add_post_set_parameters_callback(self._applied)
@@ -169,6 +172,15 @@ class Simulator(Node):
                                      'hold at time zero until a recorder is up and subscribed')
         self.end_time = declare(self, 'end_time', 0.0, 'stop and exit at this sim time [s] (0: run forever)',
                                 **_bounds('end_time'))
+        self.control_period = declare(
+            self, 'control_period', DEFAULT_PERIOD,
+            'control instants t_k = k * control_period [s of sim time]: capsule/control_state is published '
+            'there (a whole number of ticks)', lo=PERIOD_RANGE[0], hi=PERIOD_RANGE[1], read_only=True,
+            check=lambda v: _period_problem(v, self._rate))
+        self.lockstep = declare(self, 'lockstep', False,
+                                'lockstep control: a controller answers each capsule/control_state on '
+                                'coil/command and time waits for it (set the coil driver\'s lockstep too)',
+                                read_only=True)
         self.rt_priority = declare(self, 'realtime_priority', 0,
                                    'SCHED_FIFO priority of the loop thread while real_time_factor > 0 '
                                    '(needs CAP_SYS_NICE; 0: normal scheduling)', lo=0, hi=99, integer=True)
@@ -196,6 +208,9 @@ class Simulator(Node):
                     if v is None or not MIN_RATE <= v <= MAX_RATE:
                         raise ParameterError(f'publish_rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, '
                                              f'got {p.value!r}')
+                    period = getattr(self, 'control_period', None)
+                    if period is not None and (problem := _period_problem(period, v)):
+                        raise ParameterError(problem)
                 elif p.name == 'real_time_factor' and finite_float(p.value) is not None \
                         and 0.0 < p.value < MIN_RTF:
                     raise ParameterError(f'real_time_factor must be 0 (as fast as possible) or >= {MIN_RTF:g}, '
@@ -283,6 +298,7 @@ class Simulator(Node):
         self.pub_pitch = self.create_publisher(Float64, contract.PITCH, q)
         self.pub_wrench = self.create_publisher(WrenchStamped, contract.RESISTING_FORCE, q)
         self.pub_state = self.create_publisher(JointState, contract.STATE, q)
+        self.pub_control = self.create_publisher(JointState, contract.CONTROL_STATE, q)
         self.pub_events = self.create_publisher(DiagnosticArray, contract.IMPACTS, q)
         # deeper than the driver's edges ahead (max_ahead), so none is lost while the executor is busy
         self.create_subscription(WrenchStamped, contract.COIL_FORCE, self._on_force, 100, callback_group=subs)
@@ -314,14 +330,30 @@ class Simulator(Node):
         self.t_state = RawTemplate(js, stamp + [(f'position[{k}]', 'd') for k in range(len(STATE_NAMES))]
                                    + [(f'velocity[{k}]', 'd') for k in DERIV_INDEX])
 
+    def _refuse_force(self, why: str) -> None:
+        """One refused coil/force message: counted, and said at most once a second (with the count)."""
+        self._force_refused += 1
+        self.get_logger().warning(f'coil/force: refused {why} ({self._force_refused} refused so far)',
+                                  throttle_duration_sec=1.0)
+
     def _on_force(self, msg: WrenchStamped) -> None:
+        st = msg.header.stamp
+        if st.sec < 0 or st.nanosec >= NS:   # a malformed time, not a time far ahead
+            self._refuse_force(f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time '
+                               '(sec >= 0 and nanosec < 1e9)')
+            return
         value = finite_float(msg.wrench.force.x)
-        stamp = stamp_ns(msg.header.stamp)
+        stamp = stamp_ns(st)
         if value is None or abs(value) > 1e3:
-            self.get_logger().warning(f'coil/force: refused force.x = {msg.wrench.force.x!r} N '
-                                      f'(stamp {stamp * 1e-9:.9f} s): must be finite, |F_e| <= 1000 N')
+            self._refuse_force(f'force.x = {msg.wrench.force.x!r} N (stamp {stamp * 1e-9:.9f} s): must be '
+                               'finite, |F_e| <= 1000 N')
             return
         status = self.runner.receive_force(stamp, value)
+        if status == 'stale':
+            self.get_logger().info(
+                f'coil/force: stamp {stamp * 1e-9:.9f} s is before the simulation time '
+                f'{self.runner.core.t_ns * 1e-9:.9f} s: a re-send, ignored (coil_sync is true; '
+                f'{self.runner.schedule.stale_count} so far)', throttle_duration_sec=5.0)
         if status == 'foreign':
             self.get_logger().warning(
                 f'coil/force: refused stamp {stamp * 1e-9:.9f} s, more than {MAX_AHEAD_NS // NS} s ahead of the '
@@ -431,7 +463,8 @@ class Simulator(Node):
         from rclpy.duration import Duration
         end = time.monotonic() + timeout
         ok = True
-        for pub in (self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state, self.pub_events, self.pub_clock):
+        for pub in (self.pub_pose, self.pub_pitch, self.pub_wrench, self.pub_state, self.pub_control, self.pub_events,
+                    self.pub_clock):
             rest = end - time.monotonic()
             try:
                 ok = pub.wait_for_all_acked(Duration(seconds=max(rest, 0.0))) and ok
@@ -450,6 +483,14 @@ class Simulator(Node):
     def publish_clock(self, t_ns: int) -> None:
         sec, nsec = divmod(t_ns, NS)
         self.pub_clock.publish(self.t_clock.pack(sec, nsec))
+
+    def publish_control(self, chunk: Chunk, i: int) -> None:
+        """``capsule/control_state``: the ``capsule/state`` of a control instant, stamped with it."""
+        if chunk.rows is None:
+            chunk.rows = chunk.values.tolist()
+            chunk.pose_rows = chunk.pose.tolist()
+        sec, nsec = divmod(int(chunk.ticks_ns[i]), NS)
+        self.pub_control.publish(self.t_state.pack(sec, nsec, *chunk.rows[i]))
 
     def publish_tick(self, chunk: Chunk, i: int, events: list[dict[str, Any]]) -> None:
         """Everything of tick ``i`` of ``chunk``: events, pose, pitch, resisting force, state, /clock."""
@@ -490,6 +531,15 @@ class Simulator(Node):
             pass
         for line in runner.summary() if runner is not None else ():
             print(f'[{NODE_NAME}] {line}', file=sys.stderr, flush=True)
+
+
+def _period_problem(control_period: float, rate: float) -> str | None:
+    """Why ``control_period`` cannot be used at ``publish_rate`` ``rate`` (not whole ticks), or None."""
+    try:
+        check_period(control_period, rate)
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 def _never_called(msg: Any) -> None:  # pragma: no cover - the loop thread takes progress itself

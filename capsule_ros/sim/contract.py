@@ -40,6 +40,9 @@ COIL_AMPLITUDE = 'coil/amplitude'
 COIL_FREQUENCY = 'coil/frequency'
 COIL_DUTY_CYCLE = 'coil/duty_cycle'
 COIL_FORCE = 'coil/force'
+#: lockstep control: the state at each control instant, and the controller's answer to it
+CONTROL_STATE = 'capsule/control_state'
+COIL_COMMAND = 'coil/command'
 RECORDER_PROGRESS = f'{RECORDER_NODE}/progress'
 FOLD_CLIMBER_MODE = f'{FOLD_CLIMBER_NODE}/mode'
 
@@ -61,9 +64,14 @@ TOPIC_TYPES = {
     COIL_FREQUENCY: 'std_msgs/msg/Float64',
     COIL_DUTY_CYCLE: 'std_msgs/msg/Float64',
     COIL_FORCE: 'geometry_msgs/msg/WrenchStamped',
+    CONTROL_STATE: 'sensor_msgs/msg/JointState',
+    COIL_COMMAND: 'sensor_msgs/msg/JointState',
     RECORDER_PROGRESS: 'rosgraph_msgs/msg/Clock',
     FOLD_CLIMBER_MODE: 'std_msgs/msg/String',
 }
+
+#: the nodes that take the parameters ``lockstep`` and ``control_period`` (executable names)
+LOCKSTEP_EXECUTABLES = ('simulator', 'coil_driver', 'fold_climber')
 
 # --------------------------------------------------------------------------- services
 PAUSE = f'{SIMULATOR_NODE}/pause'

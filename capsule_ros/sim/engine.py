@@ -64,6 +64,7 @@ class Chunk:
     pos: int = 0                  #: next row to publish
     rows: list | None = None      #: ``values`` as Python lists (made when first published)
     pose_rows: list | None = None
+    announced: int = -1           #: row whose capsule/control_state went out ahead of the ticks (lockstep)
 
     def __len__(self) -> int:
         return len(self.ticks_ns)

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 from ..model.params import CapsuleParams
 from .engine import NS, Chunk, SimCore
 from .force_schedule import ForceSchedule
+from .lockstep import DEFAULT_PERIOD, REPUBLISH, is_instant, period_ns
 from .pacing import WAIT, BackPressure, Pacer
 
 __all__ = ['Port', 'SimRunner', 'Settings', 'FORCE_CHANGE', 'MAX_LATENESS', 'PROGRESS_STALE']
@@ -46,6 +47,10 @@ class Port(Protocol):
         """Everything of tick ``i`` of ``chunk``, with the switching events due by then."""
 
     def publish_clock(self, t_ns: int) -> None: ...
+
+    def publish_control(self, chunk: Chunk, i: int) -> None:
+        """``capsule/control_state``: tick ``i`` of ``chunk`` is a control instant (published before
+        the tick's other topics, so a controller in lockstep gets it first)."""
 
     def take_progress(self) -> int | None:
         """The latest progress a recorder reported since the last call (ns), or None."""
@@ -84,6 +89,11 @@ class Settings:
     rt_priority: int = 0
     wait_recorder: bool = False
     recorder_name: str = 'capsule_recorder'
+    #: the control instants, k * control_period [ns]: capsule/control_state is published there
+    control_period_ns: int = period_ns(DEFAULT_PERIOD)
+    #: lockstep: the coil driver holds time at each control instant until the controller answered;
+    #: the loop republishes the pending control_state and names the controller when it waits
+    lockstep: bool = False
 
 
 class SimRunner:
@@ -93,7 +103,7 @@ class SimRunner:
         self.core = core
         self.port = port
         self.settings = settings
-        self.schedule = ForceSchedule()
+        self.schedule = ForceSchedule(strict=settings.sync)
         self.schedule.reset(0 if settings.sync else None)
         self.pacer = Pacer(settings.rtf, max_lateness=MAX_LATENESS)
         self.backpressure = BackPressure(settings.lead, settings.policy, stale=PROGRESS_STALE)
@@ -116,6 +126,8 @@ class SimRunner:
         self.first_tick_wall: float | None = None
         self.last_tick_wall = 0.0
         self._pending_events: deque = deque()
+        self._control: tuple[Chunk, int] | None = None   #: the latest control instant published
+        self.control_states = 0            #: capsule/control_state published (republications too)
         self._rt_policy_applied = -1       # unknown: set on the first tick
         self._thread = threading.Thread(target=self._loop_guarded, name='capsule_sim_loop', daemon=True)
         self.on_startup: Any = None        #: called by the loop once it is running (start-up report)
@@ -194,7 +206,7 @@ class SimRunner:
 
     def set_sync(self, sync: bool) -> None:
         with self.cv:
-            self.settings.sync = bool(sync)
+            self.settings.sync = self.schedule.strict = bool(sync)
             if not sync:
                 self.schedule.epoch_ns = None   # plain input: take every message
             self.cv.notify_all()
@@ -313,6 +325,8 @@ class SimRunner:
                     continue
                 if chunk is None or len(chunk) == 0:
                     continue
+                if self.settings.lockstep and self.settings.rtf == 0.0:
+                    self._announce(chunk)
             blocked_since = None
             t_ns = int(chunk.ticks_ns[chunk.pos])
             # --- back-pressure from the recorder -----------------------------------
@@ -351,6 +365,8 @@ class SimRunner:
             events.append(pending.popleft())
         if t_ns > self.clock_max_ns:
             self.clock_max_ns = t_ns   # the tick ends with its /clock
+        if is_instant(t_ns, self.settings.control_period_ns) and chunk.announced != i:
+            self._publish_control(chunk, i)
         self.port.publish_tick(chunk, i, events)
         self.published_ns = t_ns
         self.ticks_published += 1
@@ -358,11 +374,29 @@ class SimRunner:
         if self.first_tick_wall is None:
             self.first_tick_wall = self.last_tick_wall
 
+    def _publish_control(self, chunk: Chunk, i: int) -> None:
+        self._control = (chunk, i)
+        self.control_states += 1
+        self.port.publish_control(chunk, i)
+
+    def _announce(self, chunk: Chunk) -> None:
+        """Lockstep as fast as possible: the control instant that ends a new chunk goes out before
+        the chunk's ticks, so the controller computes its answer while they are published (the
+        chunk ends at the pending instant at the latest: the driver's edges stop there).  In real
+        time every message keeps its deadline."""
+        if not len(chunk):
+            return
+        i = len(chunk) - 1
+        if is_instant(int(chunk.ticks_ns[i]), self.settings.control_period_ns):
+            chunk.announced = i
+            self._publish_control(chunk, i)
+
     def _reset_run(self) -> None:
         """Under cv: back to the initial state at t = 0 (a new epoch)."""
         self.core.reset()
         self.schedule.reset(0 if self.settings.sync else None)
         self._pending_events.clear()
+        self._control = None
         self.backpressure.reset(time.perf_counter())
         self.published_ns = -1
         self.clock_max_ns = -1
@@ -406,7 +440,9 @@ class SimRunner:
 
         At time zero before the first tick, without a recorder to keep tidy, /clock 0 is repeated
         every 0.1 s (clients that started with us see time zero at once); otherwise once a second
-        after the first second of waiting.
+        after the first second of waiting.  In lockstep, held at a control instant, the pending
+        ``capsule/control_state`` is published again every :data:`REPUBLISH` s (a controller that
+        started late or lost it is served).
         """
         now = time.monotonic()
         if since is None:
@@ -414,17 +450,37 @@ class SimRunner:
             self.handshake_waits += 1
         if now - since > STALLED_CLOCK_AFTER and self.published_ns >= 0 and self.core.t_ns > self.clock_max_ns:
             self.publish_clock(self.core.t_ns)   # integrated to an edge between two ticks
+        at_instant = self._at_pending_instant()
         at_zero = self.published_ns < 0 and not self.settings.wait_recorder
-        if at_zero and now - last_repeat > 0.1 or now - since > 1.0 and now - last_repeat > 1.0:
-            last_repeat = now
+        repeated = False
+        if at_instant and now - last_repeat >= REPUBLISH:
+            last_repeat, repeated = now, True
+            self.control_states += 1
+            self.port.publish_control(*self._control)
+        elif at_zero and now - last_repeat > 0.1 or now - since > 1.0 and now - last_repeat > 1.0:
+            last_repeat, repeated = now, True
             self.publish_clock(max(self.published_ns, 0))
-            if now - since > 3.0:
+        if repeated and now - since > 3.0:
+            if at_instant:
+                self.port.log('warning',
+                              f'waiting at the control instant t = {self.core.t_ns * 1e-9:.6f} s for the answer on '
+                              'coil/command (lockstep: is the controller running? the coil driver names a '
+                              'silent one after its lockstep_timeout)', throttle=10.0)
+            else:
                 self.port.log('warning',
                               f'waiting for coil/force beyond t = {self.core.t_ns * 1e-9:.6f} s (coil_sync is true: '
                               'is coil_driver running? set coil_sync false for a plain force publisher)',
                               throttle=10.0)
         self._wait(0.05)
         return since, last_repeat
+
+    def _at_pending_instant(self) -> bool:
+        """Lockstep, and the loop holds right after publishing a control instant."""
+        if not self.settings.lockstep or self._control is None:
+            return False
+        chunk, i = self._control
+        t = int(chunk.ticks_ns[i])
+        return t == self.published_ns == self.core.t_ns
 
     def _finish(self, end_ns: int) -> None:
         """end_time reached: wait (<= 10 s) until the recorder has taken the last tick and every
@@ -453,8 +509,10 @@ class SimRunner:
             lines.append(
                 f'published {self.ticks_published} ticks, t = {t:.6f} s in {wall:.3f} s wall '
                 f'(mean real-time factor {t / wall if wall > 0 else 0.0:.3f}), x_c = {self.core.state.x_c:.6g} m, '
-                f'late coil/force messages: {self.schedule.late_count}, foreign stamps refused: '
-                f'{self.schedule.foreign_count}, handshake waits: {self.handshake_waits}, '
+                f'late coil/force messages: {self.schedule.late_count}, stale re-sends ignored: '
+                f'{self.schedule.stale_count}, foreign stamps refused: '
+                f'{self.schedule.foreign_count}, control states: {self.control_states}'
+                f'{" (lockstep)" if self.settings.lockstep else ""}, handshake waits: {self.handshake_waits}, '
                 f'real-time overruns: {self.pacer.overruns}, waited for the recorder {waited:.3f} s '
                 f'({100 * waited / wall if wall > 0 else 0.0:.0f} % of the wall time)')
         if self.pacer.lateness:

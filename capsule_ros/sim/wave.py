@@ -72,6 +72,25 @@ class WaveSchedule:
         self.falling = False       # next edge is the fall inside period n
         self.next_ns = int(t_ns)   # stamp of the next message
         self.published: list[int] = []
+        self.last_ns = int(t_ns) - 1   # stamp of the latest message (edge or hold) emitted
+        self.value = 0.0               # F_e of the latest message emitted
+
+    def switch_at(self, t_ns: int, wave: Wave) -> bool:
+        """Lockstep: ``wave`` governs from ``t_ns`` on, a fresh period there (sample and hold).
+
+        Nothing stamped after ``t_ns`` has been published (the lockstep limit of :meth:`extend`),
+        so the switch takes nothing back; the message at ``t_ns`` itself is sent again with the
+        new wave's value (the simulator takes the latest message of a stamp).  Returns False when
+        ``wave`` is the wave in force already (nothing changes, the phase runs on).
+        """
+        if wave == self.wave:
+            self.pending = None
+            return False
+        self.wave, self.pending = wave, None
+        self.origin_ns, self.n, self.falling, self.next_ns = int(t_ns), 0, False, int(t_ns)
+        self.published = [s for s in self.published if s < t_ns]
+        self.last_ns = int(t_ns) - 1
+        return True
 
     def request(self, wave: Wave) -> None:
         """A new wave, used from the next period (or hold) start not yet published."""
@@ -102,24 +121,43 @@ class WaveSchedule:
             self.n += 1
             self.next_ns = self._period_start(self.n)
         self.published.append(t)
+        self.last_ns, self.value = t, value
         return t, value
 
-    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int, tick_ns: int = 1) -> list[tuple[int, float]]:
+    def _hold(self, t_ns: int) -> tuple[int, float]:
+        """A message at ``t_ns`` repeating the value in force (the lockstep limit, between edges)."""
+        self.published.append(t_ns)
+        self.last_ns = t_ns
+        return t_ns, self.value
+
+    def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int, tick_ns: int = 1,
+               limit_ns: int | None = None) -> list[tuple[int, float]]:
         """Messages to publish now: stamps <= now + lookahead, at most ``max_ahead`` after ``now``.
 
         And always one stamp at least ``tick_ns`` (the simulator's tick period, as the driver sees
         it on /clock) after ``now``: a simulator that integrated up to an edge between two ticks
         publishes no tick (so no newer /clock) until it knows F_e up to the next tick.  With a
         lookahead shorter than a tick, "one stamp after now" deadlocked there.
+
+        ``limit_ns`` (lockstep: the pending control instant): nothing stamped later is emitted,
+        and a message stamped exactly ``limit_ns`` is (a hold repeating the value in force when
+        no edge falls there), so the simulator integrates up to the instant and no further.
         """
         self.published = [s for s in self.published if s > now_ns]
-        if now_ns > self.next_ns:  # fell behind (late start, no handshake): restart at now
+        if now_ns > self.next_ns:  # fell behind (late start, no handshake)
             self.restart(now_ns)
+        until = now_ns + lookahead_ns if limit_ns is None else min(now_ns + lookahead_ns, limit_ns)
         out: list[tuple[int, float]] = []
-        while self.next_ns <= now_ns + lookahead_ns and len(self.published) < max_ahead:
+        while self.next_ns <= until and len(self.published) < max_ahead:
             out.append(self._emit())
         # always keep a message at the next tick or beyond, or a waiting simulator stalls
         need = now_ns + max(int(tick_ns), 1)
-        while not any(s >= need for s in self.published) and len(self.published) < max_ahead + 1:
+        if limit_ns is not None:
+            need = min(need, limit_ns)
+        while self.last_ns < need and len(self.published) < max_ahead + 1 and \
+                (limit_ns is None or self.next_ns <= limit_ns):
             out.append(self._emit())
+        # lockstep: up to the pending instant exactly, whatever the lookahead (the simulator waits there)
+        if limit_ns is not None and self.last_ns < limit_ns < self.next_ns and len(self.published) < max_ahead + 1:
+            out.append(self._hold(limit_ns))
         return out

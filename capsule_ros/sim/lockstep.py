@@ -1,0 +1,165 @@
+"""Lockstep control, ROS-free: the control instants, which answer governs which ticks, refusals.
+
+The contract (``docs/interface.md``, "Lockstep control"): the control instants are
+``t_k = k * control_period`` from the start and from every reset; the simulator publishes
+``capsule/control_state`` at each of them; in lockstep the controller answers each with one
+``coil/command`` (its stamp copied from the state it answers); the answer to ``t_k`` governs the
+drive from ``t_k`` on (sample, compute, hold), and simulation time does not pass ``t_k`` until it
+is in.
+
+Where time is held: the coil driver publishes no ``coil/force`` stamp after the pending instant
+(the ``limit_ns`` of :meth:`capsule_ros.sim.wave.WaveSchedule.extend`), and the simulator never
+integrates past the latest stamp it has (the ``coil_sync`` handshake).  So the driver's
+:class:`LockstepGate` decides which instant is pending and which answer counts; the simulator
+publishes the states and republishes the pending one (:data:`REPUBLISH`).  Nothing here reads a
+clock: wall times are passed in, so everything is unit-tested without DDS or sleeping.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+__all__ = ['LockstepGate', 'CommandError', 'parse_command', 'period_ns', 'check_period', 'is_instant',
+           'COMMAND_NAMES', 'POLICIES', 'WAIT', 'CONTINUE', 'REPUBLISH', 'DEFAULT_PERIOD', 'PERIOD_RANGE',
+           'DEFAULT_TIMEOUT', 'TIMEOUT_RANGE']
+
+NS = 1_000_000_000
+#: what a ``coil/command`` may set (``name``), in SI (``position``)
+COMMAND_NAMES = ('amplitude', 'frequency', 'duty_cycle')
+WAIT = 'wait'           #: a silent controller: the run waits (and says so every timeout)
+CONTINUE = 'continue'   #: a silent controller: after the timeout the run goes on with the last command
+POLICIES = (WAIT, CONTINUE)
+DEFAULT_PERIOD = 0.01   #: [s of simulation time]
+#: [s]: from 0.1 ms (a tick at 10 kHz) to 10 s
+PERIOD_RANGE = (1e-4, 10.0)
+DEFAULT_TIMEOUT = 5.0   #: [wall s] before a silent controller is named
+TIMEOUT_RANGE = (1e-3, 3600.0)
+#: wall seconds between two publications of the pending ``capsule/control_state``
+REPUBLISH = 0.1
+
+
+class CommandError(ValueError):
+    """A ``coil/command`` whose form is wrong (not its values): it answers nothing."""
+
+
+def period_ns(control_period: float) -> int:
+    """The control period in integer nanoseconds."""
+    return round(control_period * NS)
+
+
+def check_period(control_period: float, publish_rate: float) -> int:
+    """The number of simulator ticks in one control period; ValueError unless it is whole.
+
+    A control instant must be a tick: ``control_period * publish_rate`` an integer >= 1 (to the
+    nanosecond: ``m`` ticks of ``1/publish_rate`` s last exactly ``control_period``).
+    """
+    lo, hi = PERIOD_RANGE
+    if not (isinstance(control_period, (int, float)) and not isinstance(control_period, bool)
+            and math.isfinite(control_period) and lo <= control_period <= hi):
+        raise ValueError(f'control_period must be in [{lo:g}, {hi:g}] s, got {control_period!r}')
+    p = period_ns(control_period)
+    m = round(p * publish_rate / NS)
+    if m < 1 or abs(m * NS / publish_rate - p) >= 0.5:
+        raise ValueError(f'control_period {control_period!r} s is not a whole number of ticks at '
+                         f'publish_rate {publish_rate:g} Hz (a tick is {1.0 / publish_rate:g} s)')
+    return m
+
+
+def is_instant(t_ns: int, period: int) -> bool:
+    """``t_ns`` is a control instant ``k * period``."""
+    return t_ns % period == 0
+
+
+def parse_command(names: Sequence[str], values: Sequence[float]) -> dict[str, float]:
+    """``coil/command``'s ``name``/``position`` as ``{name: value}`` (values unchecked here).
+
+    Raises :class:`CommandError` naming what is wrong: a name outside :data:`COMMAND_NAMES`, a
+    name given twice, or ``position`` not as long as ``name``.  An empty ``name`` is "no change".
+    """
+    names, values = list(names), list(values)
+    if len(names) != len(values):
+        raise CommandError(f'{len(names)} name(s) but {len(values)} position value(s)')
+    out: dict[str, float] = {}
+    for name, value in zip(names, values):
+        if name not in COMMAND_NAMES:
+            raise CommandError(f'unknown name {name!r} (known: {", ".join(COMMAND_NAMES)})')
+        if name in out:
+            raise CommandError(f'{name!r} given twice')
+        out[name] = value
+    return out
+
+
+class LockstepGate:
+    """The coil driver's lockstep state: the pending control instant and the answers to it.
+
+    ``restart(t)`` (start, reset, a time jump back) makes the first instant at or after ``t``
+    pending; :meth:`answer` takes the first answer to it and moves on to the next instant;
+    :meth:`check` is called periodically with the simulation time the driver sees on ``/clock``
+    and the wall time, and tells when the controller has been silent for ``timeout`` seconds
+    while the simulation waits at the pending instant.
+    """
+
+    def __init__(self, period: int, timeout: float = DEFAULT_TIMEOUT, policy: str = WAIT) -> None:
+        if period < 1:
+            raise ValueError(f'control period must be >= 1 ns, got {period}')
+        if policy not in POLICIES:
+            raise ValueError(f'lockstep_policy must be one of {", ".join(POLICIES)}, got {policy!r}')
+        self.period = int(period)
+        self.timeout = float(timeout)
+        self.policy = policy
+        self.taken = 0          #: answers that governed an instant
+        self.repeated = 0       #: answers to an instant answered already (ignored)
+        self.refused = 0        #: answers with a stamp that is no control instant, or not yet pending
+        self.timeouts = 0       #: times the controller was silent for ``timeout`` while waited for
+        self.continued = 0      #: instants passed without an answer (policy ``continue``)
+        self.restart(0)
+
+    def restart(self, t_ns: int) -> None:
+        """The first control instant at or after ``t_ns`` is pending; nothing is answered."""
+        self.k = -(-int(t_ns) // self.period)
+        self._since: float | None = None
+
+    @property
+    def pending_ns(self) -> int:
+        """The pending control instant: no ``coil/force`` stamp after it until it is answered."""
+        return self.k * self.period
+
+    def answer(self, stamp_ns: int) -> str:
+        """A ``coil/command`` stamped ``stamp_ns``: 'taken' (it answers the pending instant, which
+        moves on), 'repeated' (an instant answered already: ignored) or 'not_pending' (no control
+        instant, or one not yet reached: refused)."""
+        if stamp_ns == self.pending_ns:
+            self.k += 1
+            self.taken += 1
+            self._since = None
+            return 'taken'
+        if 0 <= stamp_ns < self.pending_ns and stamp_ns % self.period == 0:
+            self.repeated += 1
+            return 'repeated'
+        self.refused += 1
+        return 'not_pending'
+
+    def check(self, clock_ns: int, wall: float) -> str | None:
+        """Called periodically: None, 'waiting' (silent for ``timeout`` s while the simulation
+        waits at the pending instant: say so; again after each further timeout) or 'continued'
+        (policy ``continue``: the instant is passed with the last command in force)."""
+        if clock_ns < self.pending_ns:
+            self._since = None
+            return None
+        if self._since is None:
+            self._since = wall
+            return None
+        if wall - self._since < self.timeout:
+            return None
+        self.timeouts += 1
+        if self.policy == CONTINUE:
+            self.k += 1
+            self.continued += 1
+            self._since = None
+            return 'continued'
+        self._since = wall
+        return 'waiting'
+
+    def waited(self, wall: float) -> float:
+        """Wall seconds the pending instant has been waited for (0 if it is not reached)."""
+        return 0.0 if self._since is None else wall - self._since

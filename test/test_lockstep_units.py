@@ -1,0 +1,217 @@
+"""Lockstep control without ROS: the gate (pending instants, answers, refusals, time-outs), the coil
+driver's edge limit, and the simulator's loop in closed loop with an in-process driver and
+controller whose answers come after random delays: the states are the same bit for bit.
+"""
+from __future__ import annotations
+
+import queue
+import random
+import threading
+
+import numpy as np
+import pytest
+
+from capsule_ros.model.params import TABLE1, CapsuleParams
+from capsule_ros.model.resistance import ResistanceMap
+from capsule_ros.sim.engine import NS, SimCore
+from capsule_ros.sim.force_schedule import ForceSchedule
+from capsule_ros.sim.lockstep import (CONTINUE, WAIT, CommandError, LockstepGate, check_period, parse_command,
+                                      period_ns)
+from capsule_ros.sim.runner import Settings, SimRunner
+from capsule_ros.sim.wave import Wave, WaveSchedule
+
+MS = 1_000_000
+P = 10 * MS   # the default control period
+
+
+# --------------------------------------------------------------------------- the gate
+def test_gate_takes_the_first_answer_to_the_pending_instant_only():
+    g = LockstepGate(P)
+    assert g.pending_ns == 0
+    assert g.answer(P) == 'not_pending'          # not reached yet
+    assert g.answer(0) == 'taken' and g.pending_ns == P
+    assert g.answer(0) == 'repeated'             # the first answer counts
+    assert g.answer(P + 1) == 'not_pending'      # no control instant
+    assert g.answer(-P) == 'not_pending'
+    assert g.answer(P) == 'taken' and g.pending_ns == 2 * P
+    assert (g.taken, g.repeated, g.refused) == (2, 1, 3)
+    g.restart(0)                                 # a reset: the instants start again at 0
+    assert g.pending_ns == 0 and g.answer(0) == 'taken'
+    g.restart(25 * MS)                           # joining at 25 ms: the next instant is pending
+    assert g.pending_ns == 30 * MS
+
+
+def test_gate_names_a_silent_controller_and_continues_only_if_told():
+    g = LockstepGate(P, timeout=1.0, policy=WAIT)
+    assert g.check(clock_ns=0, wall=100.0) is None        # the wait starts when time reaches t_k
+    assert g.check(0, 100.5) is None
+    assert g.check(0, 101.0) == 'waiting' and g.pending_ns == 0
+    assert g.check(0, 101.5) is None and g.check(0, 102.0) == 'waiting'   # said again per timeout
+    c = LockstepGate(P, timeout=1.0, policy=CONTINUE)
+    assert c.check(0, 0.0) is None and c.check(0, 1.0) == 'continued'
+    assert c.pending_ns == P and c.continued == 1
+    assert c.answer(0) == 'repeated'                       # a late answer to a passed instant: ignored
+    assert c.check(5 * MS, 2.0) is None                    # time has not reached the next instant
+    with pytest.raises(ValueError, match='lockstep_policy'):
+        LockstepGate(P, policy='skip')
+
+
+@pytest.mark.parametrize('names, values, why', [
+    (['amplitude'], [], '1 name'),
+    (['amplitude', 'gain'], [0.01, 2.0], "unknown name 'gain'"),
+    (['amplitude', 'amplitude'], [0.01, 0.02], 'given twice'),
+])
+def test_malformed_commands_are_refused_by_name(names, values, why):
+    with pytest.raises(CommandError, match=why):
+        parse_command(names, values)
+
+
+def test_commands_parse_and_empty_means_no_change():
+    assert parse_command([], []) == {}
+    assert parse_command(['duty_cycle', 'amplitude'], [0.3, 0.02]) == {'duty_cycle': 0.3, 'amplitude': 0.02}
+
+
+@pytest.mark.parametrize('period, rate, ticks', [(0.01, 1000.0, 10), (0.001, 1000.0, 1), (0.02, 500.0, 10),
+                                                 (0.01, 300.0, 3)])
+def test_a_control_period_is_a_whole_number_of_ticks(period, rate, ticks):
+    assert check_period(period, rate) == ticks
+
+
+@pytest.mark.parametrize('period, rate, why', [(0.0105, 1000.0, 'whole number of ticks'),
+                                               (0.0005, 1000.0, 'whole number of ticks'),
+                                               (float('nan'), 1000.0, 'control_period must be'),
+                                               (100.0, 1000.0, 'control_period must be')])
+def test_other_control_periods_are_refused(period, rate, why):
+    with pytest.raises(ValueError, match=why):
+        check_period(period, rate)
+
+
+# --------------------------------------------------------------------------- the driver's limit
+def test_edges_stop_at_the_pending_instant_with_a_hold_there():
+    w = WaveSchedule(Wave(0.02, 20.0, 0.3))    # edges at 0, 15, 50, 65 ms ...
+    out = w.extend(0, 250 * MS, 8, MS, limit_ns=0)
+    assert out == [(0, 0.02)]
+    assert w.extend(0, 250 * MS, 8, MS, limit_ns=0) == []          # nothing twice while waiting
+    out = w.extend(0, 250 * MS, 8, MS, limit_ns=P)
+    assert out == [(P, 0.02)]                                         # no edge at 10 ms: a hold there
+    out = w.extend(P, 250 * MS, 8, MS, limit_ns=2 * P)
+    assert out == [(15 * MS, 0.0), (2 * P, 0.0)]
+    # the answer to 20 ms changes the wave: a fresh period exactly there, nothing taken back
+    assert w.switch_at(2 * P, Wave(0.03, 20.0, 0.3))
+    assert w.extend(2 * P, 250 * MS, 8, MS, limit_ns=3 * P) == [(2 * P, 0.03), (3 * P, 0.03)]
+    assert not w.switch_at(3 * P, Wave(0.03, 20.0, 0.3))             # unchanged: the phase runs on
+    assert w.extend(3 * P, 250 * MS, 8, MS, limit_ns=4 * P) == [(35 * MS, 0.0), (4 * P, 0.0)]
+
+
+def test_without_a_limit_the_wave_is_unchanged():
+    a, b = WaveSchedule(Wave(0.02, 20.0, 0.3)), WaveSchedule(Wave(0.02, 20.0, 0.3))
+    assert a.extend(0, 250 * MS, 8, MS) == b.extend(0, 250 * MS, 8, MS, limit_ns=None)
+
+
+# --------------------------------------------------------------------------- stale re-sends
+def test_a_stale_resend_is_ignored_under_the_handshake():
+    """The coil driver re-sends its wave from 0 while /clock stays at 0, and the simulator's queue
+    keeps those re-sends while it loads: with the handshake a stamp behind the simulation time
+    is never news (issue K: 8-60 'late' messages applied at once, x_c = 47 m)."""
+    s = ForceSchedule(strict=True)
+    s.reset(epoch_ns=0)
+    assert s.receive(0, 0.02, 0) == 'ok' and s.receive(15 * MS, 0.0, 0) == 'ok'
+    assert s.receive(50 * MS, 0.02, 0) == 'ok'
+    s.prune(40 * MS)                                    # integrated past the first edges
+    assert s.receive(0, 0.02, 40 * MS) == 'stale'              # pruned already: not known, yet no news
+    assert s.receive(15 * MS, 0.0, 40 * MS) == 'duplicate'     # the edge in force, re-sent
+    assert s.receive(15 * MS, 0.05, 40 * MS) == 'stale'        # another value behind time: not taken
+    assert s.value_at(40 * MS) == 0.0 and s.value_at(50 * MS) == 0.02 and s.late_count == 0
+    assert s.stale_count == 2
+    plain = ForceSchedule()                             # no handshake: applied at once and counted
+    assert plain.receive(0, 0.02, 40 * MS) == 'late' and plain.value_at(40 * MS) == 0.02
+
+
+# --------------------------------------------------------------------------- closed loop, no DDS
+class _Port:
+    """The simulator's port: rows kept; control states handed to the driver thread."""
+
+    def __init__(self, inbox: queue.Queue) -> None:
+        self.rows: dict[int, tuple] = {}
+        self.inbox = inbox
+        self.controls: list[int] = []
+        self.done = threading.Event()
+        self.error = None
+
+    def publish_tick(self, chunk, i, events):
+        self.rows[int(chunk.ticks_ns[i])] = tuple(chunk.values[i].tolist())
+
+    def publish_control(self, chunk, i):
+        t = int(chunk.ticks_ns[i])
+        self.controls.append(t)
+        self.inbox.put((t, float(chunk.values[i][0]), float(chunk.values[i][8])))   # x_c, F_x
+
+    def publish_clock(self, t_ns): pass
+    def take_progress(self): return None
+    def recorder_present(self): return False
+    def recorder_ready(self): return False
+    def physics_changed(self, params): pass
+    def log(self, level, message, throttle=None): pass
+    def set_priority(self, prio): pass
+    def flush(self, timeout): return True
+    def finished(self): self.done.set()
+
+    def failed(self, message):
+        self.error = message
+        self.done.set()
+
+
+def _closed_loop(delays: random.Random, end_ms: int = 300, slow_at: int | None = None):
+    """Simulator loop + an in-process coil driver (WaveSchedule + LockstepGate) + a controller
+    that answers each control state after a random delay; returns (rows, control states)."""
+    p = CapsuleParams.from_flat(TABLE1.to_flat())
+    core = SimCore(p, 'G', ResistanceMap.flat_map(p.G, 2.3e-5), 0.0, 1000.0)
+    inbox: queue.Queue = queue.Queue()
+    port = _Port(inbox)
+    runner = SimRunner(core, port, Settings(rtf=0.0, sync=True, lockstep=True, end_time=end_ms * 1e-3,
+                                            control_period_ns=period_ns(0.01)))
+    wave, gate = WaveSchedule(Wave(0.0, 20.0, 0.5)), LockstepGate(P)
+
+    def send(now):
+        for t, v in wave.extend(now, 250 * MS, 8, MS, limit_ns=gate.pending_ns):
+            runner.receive_force(t, v)
+
+    def driver():
+        send(0)
+        while not port.done.is_set():
+            try:
+                t, x_c, f_x = inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            pause = 0.15 if t == slow_at else delays.uniform(0.0, 0.004)
+            threading.Event().wait(pause)                    # the controller's (varying) latency
+            amplitude = 0.03 if (t // P) % 7 < 4 else 0.01   # a command that changes now and then
+            if gate.answer(t) == 'taken':
+                wave.switch_at(t, Wave(amplitude, 20.0, 0.5))
+                send(max(runner.published_ns, 0))
+
+    th = threading.Thread(target=driver, daemon=True)
+    th.start()
+    runner.start()
+    assert port.done.wait(120), 'the closed loop did not reach end_time'
+    runner.stop()
+    th.join(5)
+    assert port.error is None, port.error
+    return port.rows, port.controls
+
+
+def test_the_closed_loop_is_the_same_whatever_the_controller_latency():
+    a, ca = _closed_loop(random.Random(1))
+    b, cb = _closed_loop(random.Random(2), slow_at=100 * MS)     # one answer comes after 0.15 s
+    assert len(a) == 301 and sorted(a) == [k * MS for k in range(301)]
+    assert a == b, 'the states differ with the controller latency'
+    assert sorted(set(ca)) == [k * P for k in range(31)]
+    assert cb.count(100 * MS) >= 2, 'the pending control state was not republished while waited for'
+    f_e = np.array([a[t][6] for t in sorted(a)])
+    assert set(np.round(f_e, 6)) == {0.0, 0.01, 0.03}           # the answers did drive it
+    # sample and hold: the answer to 40 ms (0.01 N) starts a fresh period there (on for D T =
+    # 25 ms); the answer to 70 ms (0.03 N) another one from 70 ms; tick 70 itself shows the drive
+    # before the answer to it
+    assert f_e[24] == 0.03 and f_e[26] == 0.0 and f_e[40] == 0.0 and f_e[41] == 0.01 and f_e[66] == 0.0
+    assert f_e[70] == 0.0
+    assert f_e[71] == 0.03 and f_e[94] == 0.03 and f_e[96] == 0.0
