@@ -114,7 +114,8 @@ def node_command(executable: str, args: Sequence[str] = ()) -> list[str]:
 
 
 class NodeProcess:
-    """A child process in a session of its own; :meth:`stop` ends it for sure.
+    """A child process in a session of its own; :meth:`stop` ends it for sure, and it ends when
+    this process dies (a SIGKILL included: see :func:`_parent_death_signal`).
 
     Output goes to ``log_dir/<name>-<ns>.out`` and ``.err``, or to
     ``log_dir/<log_name>`` (both streams) when ``log_name`` is given, or to this
@@ -141,9 +142,11 @@ class NodeProcess:
                 self.out_path, self.err_path = log_dir / f'{stem}.out', log_dir / f'{stem}.err'
                 out, err = open(self.out_path, 'wb'), open(self.err_path, 'wb')
                 self._files = [out, err]
+        env = dict(env)
+        env[PARENT_ENV] = str(os.getpid())   # the node's own watch on its parent (run_node)
         self.proc = subprocess.Popen(self.cmd, cwd=str(cwd) if cwd else None, env=env,
                                      stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=_parent_death_signal())
 
     @classmethod
     def node(cls, name: str, args: Sequence[str], log_dir: Path | None, env: dict[str, str],
@@ -196,3 +199,45 @@ class NodeProcess:
         for fh in self._files:
             fh.close()
         return self.proc.returncode
+
+
+#: the parent's pid in a child's environment: run_node stops the node once that process is gone
+#: (the same name as ``capsule_ros.nodes._common.PARENT_ENV``)
+PARENT_ENV = 'CAPSULE_ROS_PARENT_PID'
+#: the signal a child gets when its parent dies: a node ends on it as on Ctrl-C (a recording is
+#: completed)
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+_PR_SET_PDEATHSIG = 1
+
+
+def _parent_death_signal() -> Any:
+    """A ``preexec_fn`` giving the child SIGTERM when this process dies (Linux
+    ``prctl(PR_SET_PDEATHSIG)``), or None where that is not available.
+
+    The children run in sessions of their own, so nothing else ends them with their parent:
+    ``capsule-ros run`` or pytest killed with SIGKILL used to leave simulator and coil driver
+    running for good (parent pid 1).  The kernel sends the signal when the *thread* that forked
+    dies, so it is set only when the main thread starts the child (from another thread, one that
+    ends would stop the child too early); the node's own watch on ``getppid()`` (run_node) covers
+    every case.  After setting it, the child checks that its parent is still the process that
+    started it: a parent that died before the ``prctl`` sends nothing.
+    """
+    import threading
+    if not sys.platform.startswith('linux') or threading.current_thread() is not threading.main_thread():
+        return None
+    try:
+        import ctypes
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.restype = ctypes.c_int
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    parent = os.getpid()
+    sig = int(PARENT_DEATH_SIGNAL)
+
+    def preexec() -> None:   # in the child, between fork and exec: nothing but system calls
+        prctl(_PR_SET_PDEATHSIG, sig, 0, 0, 0)
+        if os.getppid() != parent:   # the parent died before the prctl: no signal will come
+            os._exit(1)
+
+    return preexec

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
+import signal
 import sys
+import time
 from typing import Any, Callable, Sequence
 
 from ..dds import fastdds_profile
@@ -27,6 +30,159 @@ def prepare_environment() -> None:
         os.environ['AMENT_PREFIX_PATH'] = sys.prefix
 
 
+#: the longest the executor waits at once: a wake-up it misses (the context shut down by a signal
+#: while it built its wait set) costs at most this long, never the process (issue 17)
+SPIN_WAIT = 0.25
+#: how often the node checks that its parent still lives, and that a signal ended its spin [s]
+GUARD_POLL = 0.25
+#: a signal not followed by the context's shutdown within this long [s] shuts it down
+SIGNAL_GRACE = 1.0
+#: the parent's pid, set by :class:`capsule_ros.processes.NodeProcess` for its child
+PARENT_ENV = 'CAPSULE_ROS_PARENT_PID'
+
+
+class _Signals:
+    """SIGINT/SIGTERM while a node runs: the first one stops it, every later one is only counted.
+
+    ``ros2 launch`` forwards the terminal's SIGINT, which arrives itself as well: a second
+    KeyboardInterrupt used to land in the clean-up (the recorder inside ``close()``), which left
+    an MCAP file without its summary and end magic.  Installed before ``rclpy.init``, so rclpy's
+    own handler (which shuts the context down and wakes the executors) calls this one after it.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        #: set once the node stops (a signal, or the node's own end): nothing is raised after it
+        self.stopping = False
+        #: monotonic time of the first signal
+        self.first: float | None = None
+        #: set when the clean-up begins
+        self.cleaning = False
+        self.installed = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, self._handler)
+                self.installed = True
+            except ValueError:   # not the main thread (a test calling run_node in a thread)
+                pass
+
+    def _handler(self, signum: int, frame: Any) -> None:  # noqa: ARG002
+        self.count += 1
+        if self.first is None:
+            self.first = time.monotonic()
+        if self.stopping:
+            return
+        self.stopping = True    # before raising: a second signal never raises again
+        raise KeyboardInterrupt
+
+
+def _expected_parent() -> int:
+    """The pid of the process this node must not outlive.
+
+    :class:`~capsule_ros.processes.NodeProcess` names it (``CAPSULE_ROS_PARENT_PID``), so a
+    parent that died while this process was still importing is noticed too; a value inherited
+    from further up (the named process alive but not the parent) is not this process's."""
+    named = os.environ.pop(PARENT_ENV, '')
+    ppid = os.getppid()
+    try:
+        pid = int(named)
+    except ValueError:
+        return ppid
+    if pid == ppid or not _alive(pid):
+        return pid
+    return ppid
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _guard(parent: int, signals: _Signals, context: Any, executor: Any) -> None:
+    """Daemon thread: the node ends with its parent, and one signal always ends it.
+
+    * once the parent is gone (``getppid()`` changed: re-parented to init or a subreaper), it
+      stops this node as SIGTERM does, so the recorder completes its file;
+    * once a signal came and the context is still up ``SIGNAL_GRACE`` s later (once in 8 Ctrl-Cs
+      a node printed nothing and spun on until a second SIGINT), it shuts the context down and
+      wakes the executor, which ends any spin (``spin_with`` loops on ``context.ok()``).
+    """
+    import threading
+
+    def watch() -> None:
+        while not signals.cleaning:
+            if parent and os.getppid() != parent:
+                print(f'[capsule_ros] the parent process {parent} is gone: stopping', file=sys.stderr,
+                      flush=True)
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            first = signals.first
+            if first is not None and time.monotonic() - first > SIGNAL_GRACE and context.ok():
+                context.try_shutdown()
+                executor.wake()
+            time.sleep(GUARD_POLL)
+
+    threading.Thread(target=watch, name='capsule_node_guard', daemon=True).start()
+
+
+class _Held:
+    def __init__(self) -> None:
+        self.data = b''
+
+    def replay(self) -> None:
+        """Write what was held to stderr (init succeeded: nothing of it is a refusal)."""
+        if self.data:
+            sys.stderr.flush()
+            os.write(2, self.data)
+            self.data = b''
+
+
+@contextlib.contextmanager
+def _stderr_held():
+    """Hold back what is written to file descriptor 2 inside (rcl's C logging); see :class:`_Held`."""
+    import tempfile
+    held = _Held()
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield held
+        return
+    with tempfile.TemporaryFile() as tmp:
+        sys.stderr.flush()
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.data = tmp.read()
+
+
+def _ros_args_error(exc: BaseException, args: Sequence[str]) -> str:
+    """rcl's refusal of the command line as one line naming the file or the argument."""
+    args = list(args)
+    for i, arg in enumerate(args[:-1]):
+        if arg == '--params-file':
+            path = args[i + 1]
+            if not os.path.isfile(path):
+                return f'params file {path}: ' + ('not a file' if os.path.exists(path) else 'does not exist')
+            if not os.access(path, os.R_OK):
+                return f'params file {path}: cannot be read (permission denied)'
+    text = ' '.join(str(exc).split()) or type(exc).__name__
+    text = re.sub(r', at [^,]*:\d+', '', text)          # rcl's source locations
+    text = text.replace('failed to initialize rcl: ', '').strip().rstrip('.')
+    if 'aliasing' in text:
+        text += ' (rcl reads no YAML anchors or aliases: write the values out)'
+    return f'cannot read the ROS arguments: {text}'
+
+
 def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
              executor_factory: Callable[[], 'object'] | None = None) -> int:
     """Init rclpy, spin the node made by ``factory`` until Ctrl-C/SIGTERM, exit cleanly.
@@ -35,55 +191,96 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
     node destroyed before ``rclpy.shutdown()``, or the process aborts at exit.
     A node with a ``spin_with(executor)`` method spins itself (e.g. throttled);
     one with ``exit_code`` (set when it decides to stop) gives the exit code.
-    Returns a process exit code (2 when the node refused its configuration).
+    Returns a process exit code (2 when the node refused its configuration, or
+    rcl its command line: a params file it cannot read, a bad ``-p``).
+
+    Signals: the first SIGINT/SIGTERM stops the node; later ones (``ros2 launch``
+    forwards the terminal's) are ignored until the clean-up is done, and stay ignored
+    afterwards (this is the process's main: it exits next).  When the parent process
+    dies, the node stops as on SIGTERM.
     """
     prepare_environment()
+    argv = list(args) if args is not None else list(sys.argv)
+    signals = _Signals()
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     profile = contextlib.ExitStack()    # Fast DDS reads it when the first node is made
-    profile.enter_context(fastdds_profile())
     node = None
+    executor = None
     code = 0
     try:
-        rclpy.init(args=list(args) if args is not None else sys.argv)
+        profile.enter_context(fastdds_profile())
+        try:
+            with _stderr_held() as held:   # rcl logs its own "Failed to parse global arguments"
+                rclpy.init(args=argv)
+        except RCLError as exc:   # a params file rcl cannot read, a bad -p: one line, no traceback
+            print(f'[capsule_ros] {_ros_args_error(exc, argv)}', file=sys.stderr, flush=True)
+            return 2
+        held.replay()
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
+    except KeyboardInterrupt:   # interrupted before there is a node: nothing to clean up
+        signals.stopping = True
+        profile.close()
+        rclpy.try_shutdown()
+        return 0
     except BaseException:
+        signals.stopping = True
         profile.close()
         raise
-    try:
-        try:
-            node = factory()
-        finally:
-            profile.close()
-        executor.add_node(node)
-        spin_with = getattr(node, 'spin_with', None)
-        if callable(spin_with):
-            spin_with(executor)
-        else:
-            executor.spin()
-        code = int(getattr(node, 'exit_code', 0) or 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = int(getattr(node, 'exit_code', 0) or 0)
-    except (RCLError, RuntimeError):
-        # the context was shut down (a signal) while the executor was waiting, or while it took a
-        # message (rclpy: "Unable to convert call argument '0' to Python object"): a clean exit
-        if rclpy.ok():
-            raise
-        code = int(getattr(node, 'exit_code', 0) or 0)
-    except ValueError as exc:  # a refused configuration: say it, no traceback
-        print(f'[capsule_ros] {exc}', file=sys.stderr)
-        code = 2
-    finally:
+    _guard(_expected_parent(), signals, rclpy.get_default_context(), executor)
+    done = False
+
+    def clean_up() -> None:
+        nonlocal done
+        if done:
+            return
+        done = True
+        signals.cleaning = True
         close = getattr(node, 'close', None)
         if callable(close):
             close()
         executor.shutdown()
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()   # the guard may shut the context down at the same moment
+
+    try:
+        try:
+            try:
+                node = factory()
+            finally:
+                profile.close()
+            executor.add_node(node)
+            spin_with = getattr(node, 'spin_with', None)
+            if callable(spin_with):
+                spin_with(executor)
+            else:
+                context = node.context
+                while context.ok() and not signals.stopping:
+                    executor.spin_once(timeout_sec=SPIN_WAIT)
+            signals.stopping = True
+            code = int(getattr(node, 'exit_code', 0) or 0)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = int(getattr(node, 'exit_code', 0) or 0)
+        except (RCLError, RuntimeError):
+            # the context was shut down (a signal) while the executor was waiting, or while it took a
+            # message (rclpy: "Unable to convert call argument '0' to Python object"): a clean exit
+            if rclpy.ok():
+                raise
+            code = int(getattr(node, 'exit_code', 0) or 0)
+        except ValueError as exc:  # a refused configuration: say it, no traceback
+            print(f'[capsule_ros] {exc}', file=sys.stderr)
+            code = 2
+        finally:
+            signals.stopping = True   # from here on a signal is counted, never raised
+            clean_up()
+    except KeyboardInterrupt:
+        # the first signal came in the few instructions before ``stopping`` was set (after the
+        # node's own end): the clean-up has not run, and nothing can interrupt it now
+        clean_up()
+        code = code or int(getattr(node, 'exit_code', 0) or 0)
     return code
 
 

@@ -575,10 +575,17 @@ class Recorder(Node):
         if self._closed:
             return
         self._stop.set()
-        if self._sub_node is not None:
-            if self._poll_thread.is_alive():
-                self._poll_thread.join(timeout=5.0)
-            self._drain_until_quiet()  # what is still queued or on its way
+        try:
+            if self._sub_node is not None:
+                if self._poll_thread.is_alive():
+                    self._poll_thread.join(timeout=5.0)
+                self._drain_until_quiet()  # what is still queued or on its way
+        finally:
+            # whatever interrupted the drain, the file is finished (and run_node holds further
+            # signals back until this is done: a second Ctrl-C used to land here, issue 17)
+            self._finish()
+
+    def _finish(self) -> None:
         self._closed = True
         if self._sub_node is not None:
             try:
