@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from helpers import cli_main
 
-from capsule_ros.config import load_capsule_params, read_yaml, rcl_scalar
+from capsule_ros.config import load_capsule_params
 from capsule_ros.model.params import MAX_FOLDS, CapsuleParams, ParameterError
 
 DEFAULT = (Path(__file__).resolve().parent.parent / 'config' / 'default.yaml').read_text()
@@ -87,6 +87,7 @@ RCL_TEXT = ('probe:\n  ros__parameters:\n    a: 1e6\n    b: 1_000\n    c: 0x10\n
 
 
 def test_scalars_are_typed_as_rcl_types_them():
+    from capsule_ros.config import rcl_scalar, read_yaml
     got = read_yaml(RCL_TEXT, 'test')['probe']['ros__parameters']
     assert set(got) == set(RCL_READS)
     for key, want in RCL_READS.items():
@@ -96,8 +97,8 @@ def test_scalars_are_typed_as_rcl_types_them():
 
 def test_the_reading_agrees_with_rcl_itself(tmp_path):
     """The same file through rcl (a context with --params-file, a node declaring its overrides):
-    every parameter has the type and value :func:`read_yaml` gives, and rcl refuses the alias
-    file the launcher refuses."""
+    every parameter has the type and value :func:`read_yaml` gives (RCL_READS), and rcl refuses
+    the alias file the launcher refuses."""
     rclpy = pytest.importorskip('rclpy')
     from rclpy.context import Context
     from rclpy.node import Node

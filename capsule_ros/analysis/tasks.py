@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Executor, wait
 from dataclasses import asdict, dataclass
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
@@ -141,12 +141,16 @@ def continuation_task(flat: Mapping[str, Any], settings: Mapping[str, Any],
     return continuation(params, pd_values, ContinuationSettings(**settings))
 
 
-def iter_sweep(tasks: Sequence[Task], executor: Executor | None = None) -> Iterator[Finished]:
+def iter_sweep(tasks: Sequence[Task], executor: Executor | None = None,
+               poll: float = 0.5) -> Iterator[Finished]:
     """Each task as it finishes (serially in order without ``executor``).
 
-    A task that raises -- or that the executor cannot run (a worker lost too often, a
-    cancelled future) -- comes back as a :class:`Finished` with its exception; the
-    other tasks go on.
+    A task that raises -- or that the executor cannot run (a worker lost too often) -- comes
+    back as a :class:`Finished` with its exception; the other tasks go on.  An executor with a
+    ``check()`` (:class:`~capsule_ros.analysis.executors.ClusterExecutor`) is checked every
+    ``poll`` seconds while the tasks run: when it raises
+    :class:`~capsule_ros.analysis.executors.ClusterLost` (the scheduler gone, no worker for too
+    long), every outstanding task comes back with that error, then ClusterLost is raised.
     """
     tasks = list(tasks)
     if executor is None:
@@ -156,17 +160,71 @@ def iter_sweep(tasks: Sequence[Task], executor: Executor | None = None) -> Itera
             except Exception as exc:  # noqa: BLE001 - reported per task
                 yield Finished(i, task, None, exc)
         return
-    futures = {executor.submit(task.fn, *task.args): i for i, task in enumerate(tasks)}
+    from .executors import ClusterLost
+    check = getattr(executor, 'check', None)
+    futures: dict[Any, int] = {}
     try:
-        for fut in as_completed(futures):
-            i = futures[fut]
-            try:
-                yield Finished(i, tasks[i], fut.result())
-            except Exception as exc:  # noqa: BLE001 - reported per task
+        try:
+            for i, task in enumerate(tasks):
+                futures[executor.submit(task.fn, *task.args)] = i
+        except (OSError, RuntimeError) as exc:      # the client's connection already closed
+            if check is None:
+                raise
+            check()
+            raise ClusterLost(f'cannot submit: {type(exc).__name__}: {exc}') from None
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=poll if check else None,
+                                 return_when=FIRST_COMPLETED)
+            lost: ClusterLost | None = None
+            for fut in sorted(done, key=futures.__getitem__):
+                i = futures[fut]
+                try:
+                    yield Finished(i, tasks[i], fut.result())
+                    continue
+                except CancelledError:              # not by us: the client lost its scheduler
+                    exc: BaseException = CancelledError()
+                except Exception as e:  # noqa: BLE001 - reported per task
+                    exc = e
+                if check is not None and (isinstance(exc, CancelledError) or
+                                          _comm_error(exc)):
+                    lost = lost or _lost(check, exc)
+                    if lost is not None:
+                        yield Finished(i, tasks[i], None, lost)
+                        continue
                 yield Finished(i, tasks[i], None, exc)
+            if check is not None and lost is None and pending:
+                try:
+                    check()
+                except ClusterLost as exc:
+                    lost = exc
+            if lost is not None:
+                for fut in sorted(pending, key=futures.__getitem__):
+                    yield Finished(futures[fut], tasks[futures[fut]], None, lost)
+                pending = set()
+                raise lost
     finally:
-        for fut in futures:     # the caller stopped early: do not leave work queued
+        for fut in futures:     # the caller stopped early, or the cluster is lost: no work left queued
             fut.cancel()
+
+
+def _comm_error(exc: BaseException) -> bool:
+    """The client's connection to the scheduler failed (not a task's own error)."""
+    return type(exc).__name__ in ('CommClosedError', 'FutureCancelledError') or \
+        isinstance(exc, (ConnectionError, TimeoutError))
+
+
+def _lost(check: Callable[[], None], exc: BaseException):
+    """The ClusterLost that explains ``exc`` (a cancelled task, a closed connection), else None."""
+    from .executors import ClusterLost
+    try:
+        check()
+    except ClusterLost as lost:
+        return lost
+    if isinstance(exc, CancelledError):
+        return ClusterLost('the Dask cluster cancelled the task (its scheduler closed the '
+                           'connection or restarted)')
+    return None
 
 
 def run_sweep(tasks: Sequence[Task], executor: Executor | None = None,

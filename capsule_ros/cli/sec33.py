@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..model.params import ParameterError
 from .common import add_config, params_from_args
-from .options import finite, positive
+from .options import finite, positive, within
 
 __all__ = ['register', 'cmd_bifurcation', 'cmd_critical_force']
 
@@ -58,9 +58,14 @@ def _add_excitation(p: argparse.ArgumentParser) -> None:
 
 
 def _add_scheduler(p: argparse.ArgumentParser) -> None:
+    from ..analysis.executors import WORKER_WAIT
     p.add_argument('--scheduler', metavar='ADDRESS',
                    help='run the tasks on a Dask cluster: tcp://HOST:PORT of a running scheduler, '
                         'or local:N for a local cluster of N worker processes (default: none)')
+    p.add_argument('--worker-wait', type=within(0.1, 86400.0), default=WORKER_WAIT, metavar='S',
+                   help='with --scheduler: seconds without any worker in the cluster after which '
+                        f'the outstanding points fail (default {WORKER_WAIT:g}; the scheduler would '
+                        'keep them waiting for ever)')
 
 
 def _settings(args):
@@ -104,7 +109,7 @@ def _run_continuation(args, params, grid, settings):
         from ..analysis.executors import open_executor
         from ..analysis.tasks import Task, continuation_task, iter_sweep
         task = Task(None, continuation_task, (params.to_flat(), asdict(settings), list(grid)))
-        with open_executor(scheduler) as (ex, where):
+        with open_executor(scheduler, worker_wait=args.worker_wait) as (ex, where):
             print(f'  on {where}', file=sys.stderr)
             fin = next(iter_sweep([task], ex))
         if fin.exception is not None:
@@ -144,7 +149,12 @@ def cmd_bifurcation(args) -> int:
           f'{grid.size} values of P_d, {settings.frequency:g} Hz, D = {settings.duty:g}',
           file=sys.stderr)
     t0 = time.perf_counter()
-    cont, rmap = _run_continuation(args, params, grid, settings)
+    from ..analysis.executors import ClusterLost
+    try:
+        cont, rmap = _run_continuation(args, params, grid, settings)
+    except ClusterLost as exc:
+        print(f'capsule-ros bifurcation: error: {exc}; nothing written', file=sys.stderr)
+        return 1
     wall = time.perf_counter() - t0
     if cont.critical is not None:
         before = cont.before_crossing
@@ -319,6 +329,7 @@ def cmd_critical_force(args) -> int:
     if not todo:
         print(f'{what}{resumed}: nothing to run', file=sys.stderr)
     else:
+        from ..analysis.executors import ClusterLost
         try:
             _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0)
         except KeyboardInterrupt:
@@ -327,6 +338,13 @@ def cmd_critical_force(args) -> int:
             print(f'interrupted: {kept} of {len(tasks)} points are in {out.path}; run the same '
                   'command with --resume to complete it', file=sys.stderr)
             return 130
+        except ClusterLost as exc:        # the outstanding points are rows with this error
+            out.finish()
+            failed = sum(1 for t in tasks if not out.done(t.tag))
+            print(f'capsule-ros critical-force: error: {exc}; {failed} of {len(tasks)} points '
+                  f'failed (see the error column of {out.path}); run the same command with '
+                  '--resume on a working cluster to complete it', file=sys.stderr)
+            return 1
     out.finish()
     return _report(args, out, tasks, axes, names, two_d, settings, len(todo), t0)
 
@@ -335,7 +353,9 @@ def _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0) -> None:
     """Run ``todo`` where ``--scheduler``/``--jobs`` say, a row of ``out`` per finished point."""
     from ..analysis.executors import open_executor
     from ..analysis.tasks import iter_sweep
-    with open_executor(scheduler, args.jobs) as (ex, where), out.open():
+    from ..analysis.executors import ClusterLost
+    with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where), \
+            out.open():
         print(f'{what}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '
               f'step {args.pd_step * 1e3:g} mN'
               + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
@@ -349,6 +369,8 @@ def _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0) -> None:
                     res = {'critical': math.nan, 'crossed': False, 'label': 'none',
                            'P_d_before': math.nan, 'n_runs': 0}
                 out.append(_row_cells(fin.task.tag, res, error, args.paper_labels, two_d))
+                if isinstance(fin.exception, ClusterLost):
+                    continue                # said once, by the caller
                 crit = res['critical']
                 txt = f'{crit * 1e3:.2f} mN' if math.isfinite(crit) else 'not crossed'
                 at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(names, fin.task.tag))
