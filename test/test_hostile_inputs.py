@@ -172,3 +172,35 @@ def test_a_number_rcl_keeps_as_text_is_refused_saying_why(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "tissue.young_modulus must be a number, got '1e999'" in err
     assert 'out of the range of a double' in err
+
+
+def test_a_lost_cluster_fails_the_outstanding_tasks_then_raises():
+    """iter_sweep's side of a lost cluster, with an executor whose check() says it is lost
+    after the first result (the real clusters are in test_sweep_dask.py)."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from capsule_ros.analysis.executors import ClusterLost
+    from capsule_ros.analysis.tasks import Task, iter_sweep
+    release = threading.Event()
+
+    class Lost(ThreadPoolExecutor):
+        def check(self):
+            raise ClusterLost('no worker in the test cluster for 0 s')
+
+    def stuck(x):
+        release.wait(30)
+        return x
+
+    with Lost(max_workers=1) as ex:
+        tasks = [Task(0, abs, (-1,))] + [Task(i, stuck, (i,)) for i in (1, 2)]
+        got = []
+        with pytest.raises(ClusterLost, match='no worker'):
+            for fin in iter_sweep(tasks, ex, poll=0.05):
+                got.append(fin)
+        release.set()
+    assert sorted(f.index for f in got) == [0, 1, 2]
+    lost = 'ClusterLost: no worker in the test cluster for 0 s'
+    by_index = {f.index: f for f in got}
+    assert by_index[1].error == lost and by_index[2].error == lost     # they never finished
+    assert by_index[1].result is None
+    assert by_index[0].result == 1 or by_index[0].error == lost        # finished, or lost with them
