@@ -21,7 +21,8 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
-from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from .sim.contract import COIL_DRIVER_NODE, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from .sim.lockstep import PERIOD_RANGE
 from .sim.run_settings import RANGES as RUN_RANGES
 
 __all__ = ['LaunchArgument', 'ARGUMENTS', 'node_overrides', 'recording', 'write_overrides', 'LaunchArgumentError']
@@ -94,6 +95,9 @@ class LaunchArgument:
     default: str = ''                #: '' = not set (the params file's value stands)
     #: the value's range check (raises ValueError naming the problem), None: any parsed value
     check: Callable[[Any], Any] | None = None
+    #: further nodes that take the same parameter (lockstep: the simulator, the coil driver, the
+    #: example controller)
+    also: tuple[str, ...] = ()
 
     @property
     def target(self) -> str:
@@ -148,6 +152,12 @@ ARGUMENTS: tuple[LaunchArgument, ...] = (
                    parse=str, check=_contact_model),
     LaunchArgument('coil_sync', 'simulator handshake with the coil driver (false: plain force '
                    'input)', SIMULATOR_NODE, parse=_bool),
+    LaunchArgument('lockstep', 'lockstep control: time waits at every control instant for the '
+                   'controller\'s answer on coil/command (simulator, coil driver and fold_climber)',
+                   SIMULATOR_NODE, parse=_bool, also=(COIL_DRIVER_NODE, FOLD_CLIMBER_NODE)),
+    LaunchArgument('control_period', 'control instants t_k = k * control_period [s of sim time] '
+                   '(a whole number of ticks; default 0.01)', SIMULATOR_NODE,
+                   check=_within(*PERIOD_RANGE), also=(COIL_DRIVER_NODE,)),
     LaunchArgument('record', 'start capsule_recorder too (the simulator then waits for it)', None,
                    parse=_bool, default='false'),
     LaunchArgument('output', 'recorder output .mcap (empty: capsule_<date>.mcap in the cwd)',
@@ -165,7 +175,8 @@ def node_overrides(values: Mapping[str, str]) -> dict[str, dict[str, Any]]:
     starts at t = 0.  Unknown names and unreadable values raise
     :class:`LaunchArgumentError` naming the argument.
     """
-    out: dict[str, dict[str, Any]] = {SIMULATOR_NODE: {}, COIL_DRIVER_NODE: {}, RECORDER_NODE: {}}
+    out: dict[str, dict[str, Any]] = {SIMULATOR_NODE: {}, COIL_DRIVER_NODE: {}, RECORDER_NODE: {},
+                                      FOLD_CLIMBER_NODE: {}}
     for name, text in values.items():
         arg = _BY_NAME.get(name)
         if arg is None:
@@ -181,7 +192,8 @@ def node_overrides(values: Mapping[str, str]) -> dict[str, dict[str, Any]]:
             raise LaunchArgumentError(f'launch argument {name}:={show(text)}: {reason}',
                                       name, text, reason) from None
         if arg.node is not None and value is not None:
-            out[arg.node][arg.target] = value
+            for node in (arg.node, *arg.also):
+                out[node][arg.target] = value
     if recording(values):
         out[SIMULATOR_NODE].setdefault('wait_for_recorder', True)
     return {node: params for node, params in out.items() if params}

@@ -23,8 +23,9 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from .cli.options import DOMAIN_IDS, domain_from_env, domain_id, finite, nonneg
-from .launch_args import LaunchArgumentError, write_overrides
-from .processes import NodeProcess, child_env, node_command, pick_domain_id
+from .launch_args import LaunchArgumentError
+from .nodegroup import NodeGroup
+from .processes import pick_domain_id
 from .sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
 __all__ = ['add_arguments', 'run', 'main', 'summarize', 'check_start_values']
@@ -32,7 +33,7 @@ __all__ = ['add_arguments', 'run', 'main', 'summarize', 'check_start_values']
 #: simulator parameters besides the physical ones (``--set`` accepts these too)
 SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
                       'recorder_lead', 'backpressure', 'history_depth', 'wait_for_recorder', 'end_time',
-                      'realtime_priority', 'marker_rate', 'marker_force_scale'}
+                      'realtime_priority', 'marker_rate', 'marker_force_scale', 'lockstep', 'control_period'}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,6 +53,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    '(default: no recording)')
     p.add_argument('--topics', nargs='*', default=None, help='topics to record (default: all)')
     p.add_argument('--no-sync', action='store_true', help='simulator coil_sync false (plain force input)')
+    p.add_argument('--lockstep', action='store_true',
+                   help='lockstep control: simulation time waits at every control instant until the '
+                        'controller answered capsule/control_state on coil/command (start your controller '
+                        'on the same ROS_DOMAIN_ID)')
+    p.add_argument('--control-period', type=finite, metavar='S',
+                   help='control instants every S seconds of simulation time (a whole number of ticks; '
+                        'default 0.01)')
     p.add_argument('--domain-id', type=domain_id,
                    help=f'ROS_DOMAIN_ID, {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]} (default: $ROS_DOMAIN_ID, else a free one)')
     p.add_argument('--log-dir', metavar='DIR', help='write each node\'s output to DIR/<node>.log '
@@ -64,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 #: launch argument -> the option of ``capsule-ros run`` that sets it
 _OPTION_OF = {'amplitude': '--amplitude', 'frequency': '--frequency', 'duty_cycle': '--duty-cycle',
               'real_time_factor': '--real-time-factor', 'publish_rate': '--publish-rate',
-              'end_time': '--duration', 'output': '--record', 'topics': '--topics'}
+              'end_time': '--duration', 'output': '--record', 'topics': '--topics',
+              'control_period': '--control-period'}
 
 
 def _default_config() -> Path:
@@ -91,7 +100,9 @@ def _overrides(args: argparse.Namespace, config: Path) -> dict[str, dict[str, An
               'end_time': args.duration or None, 'coil_sync': False if args.no_sync else None,
               'record': bool(args.record),
               'output': str(Path(args.record).resolve()) if args.record else None,
-              'topics': ','.join(args.topics) if args.record and args.topics else None}
+              'topics': ','.join(args.topics) if args.record and args.topics else None,
+              'lockstep': True if getattr(args, 'lockstep', False) else None,
+              'control_period': getattr(args, 'control_period', None)}
     out = node_overrides({k: '' if v is None else str(v).lower() if isinstance(v, bool) else repr(v)
                           if isinstance(v, float) else str(v) for k, v in values.items()})
     physical = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
@@ -111,6 +122,9 @@ def _overrides(args: argparse.Namespace, config: Path) -> dict[str, dict[str, An
         sim[name] = _setting(name, value, in_file.get(name), by_target.get(name))
     check_start_values(config, {k: v for k, v in sim.items() if k in physical},
                        out.get(COIL_DRIVER_NODE, {}))
+    if 'control_period' in sim:   # a whole number of ticks, as the simulator will check
+        from .sim.lockstep import check_period
+        check_period(sim['control_period'], float(sim.get('publish_rate', in_file.get('publish_rate', 1000.0))))
     return out
 
 
@@ -220,12 +234,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if domain is None:
         domain = pick_domain_id()
-    env = child_env(domain)
     print(f'[launcher] ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), params {config}',
           flush=True)
-    override_file = str(write_overrides(overrides))
     names = (['recorder'] if args.record else []) + ['simulator', 'coil_driver']
-    children: list[NodeProcess] = []
     t_start = time.monotonic()
     code = 0
     interrupted = False
@@ -236,38 +247,26 @@ def run(args: argparse.Namespace) -> int:
 
     old = signal.signal(signal.SIGINT, _sigint)
     old_term = signal.signal(signal.SIGTERM, _sigint)
+    group = NodeGroup(domain, config, overrides, log_dir)
     try:
-        for name in names:
-            cmd = node_command(name, ['--ros-args', '--params-file', str(config),
-                                      '--params-file', override_file])
-            children.append(NodeProcess(name, cmd, log_dir, env, log_name=f'{name}.log'))
-        sim = next(c for c in children if c.name == 'simulator')
-        while not interrupted:
-            if sim.proc.poll() is not None:
-                break
-            dead = [c for c in children if c.proc.poll() is not None]
-            if dead:
-                print(f'[launcher] {dead[0].name} exited with code {dead[0].proc.returncode}', file=sys.stderr)
-                code = dead[0].proc.returncode or 1
-                break
-            if args.timeout and time.monotonic() - t_start > args.timeout:
-                print(f'[launcher] timeout after {args.timeout:g} s: stopping', file=sys.stderr)
-                code = 3
-                break
-            time.sleep(0.05)
-        if sim.proc.poll() is not None and code == 0:
-            code = sim.proc.returncode
+        group.start_all(names)
+        how, proc = group.watch('simulator', timeout=args.timeout, interrupted=lambda: interrupted)
+        if how == 'died':
+            print(f'[launcher] {proc.name} exited with code {proc.returncode}', file=sys.stderr)
+            code = proc.returncode or 1
+        elif how == 'timeout':
+            print(f'[launcher] timeout after {args.timeout:g} s: stopping', file=sys.stderr)
+            code = 3
+        elif how == 'done':
+            code = proc.returncode
             if code:
                 print(f'[launcher] simulator exited with code {code}', file=sys.stderr)
     finally:
-        order = sorted(children, key=lambda c: {'coil_driver': 0, 'simulator': 1, 'recorder': 2}[c.name])
-        for c in order:
-            rc = c.stop()
+        for name, rc in group.stop().items():
             if rc not in (0, -signal.SIGINT, 130) and code == 0 and not interrupted:
-                print(f'[launcher] {c.name} stopped with code {rc}', file=sys.stderr)
+                print(f'[launcher] {name} stopped with code {rc}', file=sys.stderr)
         signal.signal(signal.SIGINT, old)
         signal.signal(signal.SIGTERM, old_term)
-        os.unlink(override_file)
     wall = time.monotonic() - t_start
     print(f'[launcher] done in {wall:.1f} s wall, exit code {code}', flush=True)
     if args.summary and args.record and code == 0:

@@ -6,7 +6,10 @@ Simulator, coil driver and (with ``record:=true``) recorder, on the params file
 capsule.launch.py --show-args`` lists them); each one becomes a *node-specific*
 override written after the params file, so it wins over the file's node sections.
 An argument left empty sets nothing.  With ``end_time`` the simulator exits at
-that sim time and the whole launch shuts down with it.
+that sim time and the whole launch shuts down with it.  ``lockstep:=true``
+(``control_period:=S``) puts the simulator and the coil driver in lockstep: start
+your controller (or ``ros2 run capsule_ros fold_climber --ros-args -p lockstep:=true``)
+on the same domain.  The generated overrides file is deleted when the launch ends.
 
 For a real ROS 2 Jazzy install (launch_ros present).  Where ``ros2 launch`` is
 missing (the PyPI wheels), ``capsule-ros run`` starts the same three nodes with the
@@ -18,7 +21,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
-from launch.event_handlers import OnProcessExit
+from launch.event_handlers import OnProcessExit, OnShutdown
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
@@ -46,6 +49,9 @@ def _nodes(context):
         # the simulator ends at end_time (or on an error): the launch ends with it
         RegisterEventHandler(OnProcessExit(target_action=simulator, on_exit=[
             EmitEvent(event=Shutdown(reason='the simulator exited'))])),
+        # the overrides file is the launch's own: gone when it ends
+        RegisterEventHandler(OnShutdown(on_shutdown=[
+            OpaqueFunction(function=lambda _context: overrides.unlink(missing_ok=True))])),
     ]
     return actions
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parent.parent / 'capsule_ros'
-SHARED = {'validation', 'paths', 'config', 'mapcache', 'processes', 'launch_args', 'warmup', 'dds'}
+SHARED = {'validation', 'paths', 'config', 'mapcache', 'processes', 'launch_args', 'warmup', 'dds', 'nodegroup'}
 #: package (first component under capsule_ros) -> what it may import of capsule_ros
 ALLOWED = {
     'model': {'model'},
@@ -23,6 +23,7 @@ ALLOWED = {
     'mapcache': {'model', 'paths'},
     'processes': {'sim', 'paths'},
     'launch_args': {'sim'},
+    'nodegroup': {'launch_args', 'processes', 'sim'},
     'bag': {'bag', 'paths', 'sim', 'model'},
     'analysis': {'analysis', 'model', 'sim', 'bag', 'config', 'mapcache', 'paths', 'validation'},
 }

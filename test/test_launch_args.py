@@ -59,7 +59,7 @@ def test_launch_file_declares_and_maps_every_argument_through_this_module():
                 and n.module == 'capsule_ros.launch_args' for a in n.names}
     assert {'ARGUMENTS', 'node_overrides', 'write_overrides'} <= imported
     calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
-    assert {'node_overrides', 'write_overrides', 'OnProcessExit', 'Shutdown'} <= calls
+    assert {'node_overrides', 'write_overrides', 'OnProcessExit', 'Shutdown', 'OnShutdown'} <= calls
     # every Node gets [params_file, overrides]: the overrides come last, so they win
     nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'Node']
     assert len(nodes) == 3

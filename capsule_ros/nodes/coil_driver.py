@@ -50,6 +50,7 @@ from ..sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_COMMAND, COIL_DRIVER_NOD
                             COIL_FORCE, COIL_FREQUENCY, SIMULATOR_NODE)
 from ..sim.lockstep import (CONTINUE, DEFAULT_PERIOD, DEFAULT_TIMEOUT, PERIOD_RANGE, POLICIES,  # noqa: E402
                             TIMEOUT_RANGE, WAIT, CommandError, LockstepGate, parse_command, period_ns)
+from ..sim.refusals import Refusals  # noqa: E402
 from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, check_value  # noqa: E402
 
 __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
@@ -104,7 +105,7 @@ class CoilDriver(Node):
             raise ValueError(f'parameter lockstep_policy: must be one of {", ".join(POLICIES)}, got {policy!r}')
         self.gate = LockstepGate(period_ns(self.control_period), timeout, policy) if self.lockstep else None
         self._applying_command = False
-        self._command_refused = 0
+        self._refusals = Refusals()
         self._answers: dict[int, dict[str, float]] = {}   # control instant -> the answer taken
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
@@ -206,13 +207,13 @@ class CoilDriver(Node):
         """Lockstep: the controller's answer to a ``capsule/control_state``."""
         st = msg.header.stamp
         if st.sec < 0 or st.nanosec >= NS:
-            self._refuse_command(f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time')
+            self._refuse_command('stamp', f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time')
             return
         stamp = stamp_ns(st)
         try:
             values = parse_command(msg.name, msg.position)
         except CommandError as exc:
-            self._refuse_command(f'stamped {stamp * 1e-9:.9f} s: {exc}; not taken as an answer')
+            self._refuse_command(exc.kind, f'stamped {stamp * 1e-9:.9f} s: {exc}; not taken as an answer')
             return
         pending = self.gate.pending_ns
         status = self.gate.answer(stamp)
@@ -226,7 +227,7 @@ class CoilDriver(Node):
                     f'publisher(s) on {COIL_COMMAND})', throttle_duration_sec=2.0)
             return
         if status == 'not_pending':
-            self._refuse_command(f'stamp {stamp * 1e-9:.9f} s: not a pending control instant (pending: '
+            self._refuse_command('pending', f'stamp {stamp * 1e-9:.9f} s: not a pending control instant (pending: '
                                  f't = {pending * 1e-9:.6f} s, control_period {self.control_period:g} s)')
             return
         self._answers[stamp] = values
@@ -256,10 +257,11 @@ class CoilDriver(Node):
         if self.matched and self.last_now is not None:
             self._publish_edges(self.last_now)   # at once: the simulator waits for it
 
-    def _refuse_command(self, why: str) -> None:
-        self._command_refused += 1
-        self.get_logger().warning(f'coil/command: refused {why} ({self._command_refused} refused so far)',
-                                  throttle_duration_sec=1.0)
+    def _refuse_command(self, kind: str, why: str) -> None:
+        """A refused coil/command: each kind named at once, then at most once a second with its count."""
+        n = self._refusals.note(kind, time.monotonic())
+        if n is not None:
+            self.get_logger().warning(f'coil/command: refused {why} ({n} of this kind so far)')
 
     def _check_controller(self, now: int) -> None:
         """Lockstep: name a controller that has not answered the pending instant in time."""

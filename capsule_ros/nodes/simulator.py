@@ -50,6 +50,7 @@ from ..sim import contract  # noqa: E402
 from ..sim.contract import DERIV_INDEX, EVENT_VALUES, STATE_NAMES  # noqa: E402
 from ..sim.engine import NS, Chunk, SimCore, event_name, load_map  # noqa: E402
 from ..sim.force_schedule import MAX_AHEAD_NS  # noqa: E402
+from ..sim.refusals import Refusals  # noqa: E402
 from ..sim.lockstep import DEFAULT_PERIOD, PERIOD_RANGE, check_period, period_ns  # noqa: E402
 from ..sim.pacing import POLICIES, WAIT  # noqa: E402
 from ..sim.run_settings import MAX_RATE, MIN_RATE, MIN_RTF, RANGES  # noqa: E402
@@ -103,7 +104,7 @@ class Simulator(Node):
         self._physics_gen = 0
         self._physics_lock = threading.Lock()
         self._late_logged = 0.0
-        self._force_refused = 0
+        self._refusals = Refusals()
         self._recorder_first_seen: float | None = None
         self.runner: SimRunner | None = None
 
@@ -330,22 +331,23 @@ class Simulator(Node):
         self.t_state = RawTemplate(js, stamp + [(f'position[{k}]', 'd') for k in range(len(STATE_NAMES))]
                                    + [(f'velocity[{k}]', 'd') for k in DERIV_INDEX])
 
-    def _refuse_force(self, why: str) -> None:
-        """One refused coil/force message: counted, and said at most once a second (with the count)."""
-        self._force_refused += 1
-        self.get_logger().warning(f'coil/force: refused {why} ({self._force_refused} refused so far)',
-                                  throttle_duration_sec=1.0)
+    def _refuse_force(self, kind: str, why: str) -> None:
+        """One refused coil/force message: each kind named at once, then at most once a second with
+        its count (a flood of them must neither cost much nor flood the log)."""
+        n = self._refusals.note(kind, time.monotonic())
+        if n is not None:
+            self.get_logger().warning(f'coil/force: refused {why} ({n} of this kind so far)')
 
     def _on_force(self, msg: WrenchStamped) -> None:
         st = msg.header.stamp
         if st.sec < 0 or st.nanosec >= NS:   # a malformed time, not a time far ahead
-            self._refuse_force(f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time '
+            self._refuse_force('stamp', f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time '
                                '(sec >= 0 and nanosec < 1e9)')
             return
         value = finite_float(msg.wrench.force.x)
         stamp = stamp_ns(st)
         if value is None or abs(value) > 1e3:
-            self._refuse_force(f'force.x = {msg.wrench.force.x!r} N (stamp {stamp * 1e-9:.9f} s): must be '
+            self._refuse_force('value', f'force.x = {msg.wrench.force.x!r} N (stamp {stamp * 1e-9:.9f} s): must be '
                                'finite, |F_e| <= 1000 N')
             return
         status = self.runner.receive_force(stamp, value)

@@ -70,9 +70,6 @@ TOPIC_TYPES = {
     FOLD_CLIMBER_MODE: 'std_msgs/msg/String',
 }
 
-#: the nodes that take the parameters ``lockstep`` and ``control_period`` (executable names)
-LOCKSTEP_EXECUTABLES = ('simulator', 'coil_driver', 'fold_climber')
-
 # --------------------------------------------------------------------------- services
 PAUSE = f'{SIMULATOR_NODE}/pause'
 STEP = f'{SIMULATOR_NODE}/step'

@@ -39,7 +39,13 @@ REPUBLISH = 0.1
 
 
 class CommandError(ValueError):
-    """A ``coil/command`` whose form is wrong (not its values): it answers nothing."""
+    """A ``coil/command`` whose form is wrong (not its values): it answers nothing.
+
+    ``kind``: 'length', 'unknown' or 'twice' (refusals are counted per kind)."""
+
+    def __init__(self, message: str, kind: str) -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 def period_ns(control_period: float) -> int:
@@ -78,13 +84,13 @@ def parse_command(names: Sequence[str], values: Sequence[float]) -> dict[str, fl
     """
     names, values = list(names), list(values)
     if len(names) != len(values):
-        raise CommandError(f'{len(names)} name(s) but {len(values)} position value(s)')
+        raise CommandError(f'{len(names)} name(s) but {len(values)} position value(s)', 'length')
     out: dict[str, float] = {}
     for name, value in zip(names, values):
         if name not in COMMAND_NAMES:
-            raise CommandError(f'unknown name {name!r} (known: {", ".join(COMMAND_NAMES)})')
+            raise CommandError(f'unknown name {name!r} (known: {", ".join(COMMAND_NAMES)})', 'unknown')
         if name in out:
-            raise CommandError(f'{name!r} given twice')
+            raise CommandError(f'{name!r} given twice', 'twice')
         out[name] = value
     return out
 

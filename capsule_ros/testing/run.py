@@ -6,8 +6,9 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from ..processes import NodeProcess, child_env, fresh_domain_id, param_args
-from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FREQUENCY, EXECUTABLES,
+from ..nodegroup import NodeGroup, group_overrides
+from ..processes import NodeProcess, fresh_domain_id, param_args
+from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FREQUENCY, CONTROL_STATE,
                             STATE)
 from ..sim.wave import check_value
 from .probe import Probe, state_dict, wait_until
@@ -16,37 +17,54 @@ __all__ = ['CapsuleRun']
 
 
 class CapsuleRun:
-    """Simulator + coil driver (+ recorder) of one test, on a domain of their own."""
+    """Simulator + coil driver (+ recorder) of one test, on a domain of their own.
+
+    With ``lockstep`` the simulator and the coil driver run in lockstep
+    (``control_period`` seconds of simulation time between control instants): time waits at
+    each instant for the answer on ``coil/command``, and :meth:`start_controller` starts a
+    capsule_ros controller (``fold_climber``) in lockstep too.
+    """
 
     def __init__(self, log_dir: Path, params_file: str | os.PathLike | None = None,
                  overrides: Mapping[str, Any] | None = None, record: bool = True,
                  recording: Path | None = None, real_time_factor: float = 0.0,
                  publish_rate: float = 1000.0, keep_history: int = 200_000,
-                 startup_timeout: float = 60.0) -> None:
+                 startup_timeout: float = 60.0, lockstep: bool = False,
+                 control_period: float | None = None) -> None:
         from ..config import default_config_path
         from ..nodes._common import prepare_environment
 
         prepare_environment()
         self.domain_id = fresh_domain_id()
-        self.env = child_env(self.domain_id)
         self.log_dir = Path(log_dir)
         self.params_file = Path(params_file) if params_file else default_config_path()
         self.recording = recording if record else None
-        self.processes: list[NodeProcess] = []
+        self.lockstep = bool(lockstep)
+        self.control_period = control_period
         self.probe: Probe | None = None
         self._history_cap = keep_history
+        # lockstep reaches the simulator, the coil driver and the example controller through the
+        # group's overrides file (the one place: capsule_ros.nodegroup.group_overrides)
+        self.group = NodeGroup(self.domain_id, self.params_file, group_overrides(self.lockstep, control_period),
+                               log_dir=self.log_dir, cwd=self.log_dir)
         try:
             self._start(overrides or {}, real_time_factor, publish_rate, startup_timeout)
         except BaseException:
             self.close()
             raise
 
+    @property
+    def processes(self) -> list[NodeProcess]:
+        """Every process of the run (nodes and controllers)."""
+        return self.group.processes
+
+    @property
+    def env(self) -> dict[str, str]:
+        return self.group.env
+
     # ------------------------------------------------------------------ start / stop
-    def _start_node(self, name: str, params: Mapping[str, Any], params_file: Path | None) -> NodeProcess:
-        proc = NodeProcess.node(name, param_args(EXECUTABLES.get(name, ''), params_file, params),
-                                self.log_dir, self.env, cwd=self.log_dir)
-        self.processes.append(proc)
-        return proc
+    def _start_node(self, name: str, params: Mapping[str, Any], params_file: Path | None = None) -> NodeProcess:
+        return self.group.start(name, params)
 
     def _start(self, overrides: Mapping[str, Any], rtf: float, rate: float, timeout: float) -> None:
         from std_msgs.msg import Float64
@@ -55,6 +73,8 @@ class CapsuleRun:
         self.probe = Probe('capsule_harness', self.domain_id)
         self._states = self.probe.collect(STATE, JointState, keep=state_dict,
                                           stamp=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        self._controls = self.probe.collect(CONTROL_STATE, JointState, keep=state_dict,
+                                            stamp=lambda m: m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
         if self.recording is None:
             # no recorder: the harness itself holds the simulator back so it loses no state
             self.probe.backpressure([self._states])
@@ -62,18 +82,21 @@ class CapsuleRun:
                       **dict(overrides)}
         if self.recording is not None:
             self.recording.parent.mkdir(parents=True, exist_ok=True)
-            self._start_node('recorder', {'output': str(self.recording)}, None)
+            self._start_node('recorder', {'output': str(self.recording)})
             sim_params['wait_for_recorder'] = True
-        self.simulator = self._start_node('simulator', sim_params, self.params_file)
-        self.coil_driver = self._start_node('coil_driver', {'amplitude': 0.0}, self.params_file)
+        self.simulator = self._start_node('simulator', sim_params)
+        self.coil_driver = self._start_node('coil_driver', {'amplitude': 0.0})
         self._pubs = {name: self.probe.publisher(topic, Float64) for name, topic in (
             ('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY), ('duty_cycle', COIL_DUTY_CYCLE))}
         try:
             for pub in self._pubs.values():
                 wait_until(lambda: pub.get_subscription_count() >= 1 or self._died(), timeout,
                            f'coil driver subscribing to {pub.topic_name}')
-            self._states.wait_for(lambda items: items or self._died(), timeout,
-                                  'the first capsule/state from the simulator')
+            # in lockstep time waits at t = 0 for the controller: tick 0 may have gone out before the
+            # harness matched, but its control state is published again every 0.1 s
+            first = self._controls if self.lockstep else self._states
+            first.wait_for(lambda items: items or self._died(), timeout,
+                           f'the first {first.topic} from the simulator')
             if self._died():
                 raise RuntimeError(self._death_report())
         except AssertionError as exc:
@@ -91,8 +114,7 @@ class CapsuleRun:
 
     def close(self) -> None:
         """Stop every process (recorder last, so it records the end) and the probe."""
-        for proc in sorted(self.processes, key=lambda p: p.name == 'recorder'):
-            proc.stop()
+        self.group.stop()
         if self.probe is not None:
             self.probe.close()
             self.probe = None
@@ -106,15 +128,12 @@ class CapsuleRun:
     def start_controller(self, cmd: Sequence[str] | str, params: Mapping[str, Any] | None = None) -> NodeProcess:
         """Start a controller as a separate process on this run's domain.
 
-        ``cmd`` is a capsule_ros executable name (e.g. ``'fold_climber'``) or a full
-        command line (a list) of your own.
+        ``cmd`` is a capsule_ros executable name (e.g. ``'fold_climber'``: in a lockstep run it
+        answers in lockstep) or a full command line (a list) of your own.
         """
         if isinstance(cmd, str):
-            return self._start_node(cmd, params or {}, None)
-        proc = NodeProcess(Path(cmd[0]).name, [*cmd, *param_args('', None, params)], self.log_dir, self.env,
-                           cwd=self.log_dir)
-        self.processes.append(proc)
-        return proc
+            return self._start_node(cmd, params or {})
+        return self.group.start_command([*cmd, *param_args('', None, params)])
 
     def set_excitation(self, amplitude: float | None = None, frequency: float | None = None,
                        duty_cycle: float | None = None, timeout: float = 30.0) -> None:
@@ -142,6 +161,10 @@ class CapsuleRun:
     def history(self) -> list[dict[str, float]]:
         """Every capsule/state received so far (oldest first)."""
         return self._states.snapshot()
+
+    def control_states(self) -> list[dict[str, float]]:
+        """Every capsule/control_state received so far (oldest first; a republished one again)."""
+        return self._controls.snapshot()
 
     def run_until(self, condition: Callable[[dict[str, float]], bool], sim_time: float,
                   wall_timeout: float | None = None) -> dict[str, float]:
