@@ -255,7 +255,10 @@ class CoilDriver(Node):
             self.get_logger().info(f'lockstep: {self.schedule.wave} from t = {stamp * 1e-9:.6f} s',
                                    throttle_duration_sec=1.0)
         if self.matched and self.last_now is not None:
-            self._publish_edges(self.last_now)   # at once: the simulator waits for it
+            # at once: the simulator waits for it.  It is at the instant answered (it published that
+            # state), so the edges it has used are behind it, whatever /clock this node saw last:
+            # counting them in max_ahead would stall a fast loop until the next /clock callback
+            self._publish_edges(max(self.last_now, stamp))
 
     def _refuse_command(self, kind: str, why: str) -> None:
         """A refused coil/command: each kind named at once, then at most once a second with its count."""

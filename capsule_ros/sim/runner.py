@@ -108,6 +108,8 @@ class SimRunner:
         self.pacer = Pacer(settings.rtf, max_lateness=MAX_LATENESS)
         self.backpressure = BackPressure(settings.lead, settings.policy, stale=PROGRESS_STALE)
         self.cv = threading.Condition()
+        self._wakes = 0                    #: notifications of cv (see _wait)
+        self._looked = 0                   #: notifications the loop has read the state after
         # requests from the callbacks (under cv)
         self.paused = False
         self._pause_seen = 0         # pause requests the loop has seen (the reply waits for it)
@@ -139,7 +141,7 @@ class SimRunner:
     def stop(self, timeout: float = 5.0) -> None:
         with self.cv:
             self.stopped = True
-            self.cv.notify_all()
+            self._notify()
         if threading.current_thread() is not self._thread and self._thread.is_alive():
             self._thread.join(timeout=timeout)
 
@@ -150,7 +152,7 @@ class SimRunner:
         """A ``coil/force`` message: F_e = ``value`` from ``stamp_ns`` on (see ForceSchedule.receive)."""
         with self.cv:
             status = self.schedule.receive(stamp_ns, value, self.core.t_ns)
-            self.cv.notify_all()
+            self._notify()
         return status
 
     def pause(self, on: bool, timeout: float = 5.0) -> int:
@@ -160,7 +162,7 @@ class SimRunner:
             self._pause_req += 1
             target = self._pause_req
             self.pacer.reanchor()
-            self.cv.notify_all()
+            self._notify()
             if on:
                 self.cv.wait_for(lambda: self._pause_seen >= target or self.stopped or not self.alive(),
                                  timeout=timeout)
@@ -173,7 +175,7 @@ class SimRunner:
                 return False, 'step needs the simulation paused (call ~/pause with true first)'
             self._step_req += 1
             target = self._step_req
-            self.cv.notify_all()
+            self._notify()
             ok = self.cv.wait_for(lambda: self._step_done >= target or self.stopped, timeout=timeout)
             t = self.published_ns
         if ok and not self.stopped:
@@ -184,32 +186,32 @@ class SimRunner:
         """Back to the initial state at t = 0; True once the loop has done it."""
         with self.cv:
             self._reset_req = True
-            self.cv.notify_all()
+            self._notify()
             return bool(self.cv.wait_for(lambda: not self._reset_req or self.stopped, timeout=timeout))
 
     def request_rate(self, rate: float) -> None:
         with self.cv:
             self._rate_req = float(rate)
-            self.cv.notify_all()
+            self._notify()
 
     def swap_physics(self, params: CapsuleParams, model: str, rmap: Any) -> None:
         """New physics, in effect from the next chunk on."""
         with self.cv:
             self._physics_ready = (params, model, rmap)
-            self.cv.notify_all()
+            self._notify()
 
     def set_rtf(self, rtf: float) -> None:
         with self.cv:
             self.settings.rtf = float(rtf)
             self.pacer.set_rtf(rtf)
-            self.cv.notify_all()
+            self._notify()
 
     def set_sync(self, sync: bool) -> None:
         with self.cv:
             self.settings.sync = self.schedule.strict = bool(sync)
             if not sync:
                 self.schedule.epoch_ns = None   # plain input: take every message
-            self.cv.notify_all()
+            self._notify()
 
     def set_backpressure(self, lead: int | None = None, policy: str | None = None) -> None:
         with self.cv:
@@ -217,14 +219,14 @@ class SimRunner:
                 self.backpressure.lead = self.settings.lead = int(lead)
             if policy is not None:
                 self.backpressure.policy = self.settings.policy = str(policy)
-            self.cv.notify_all()
+            self._notify()
 
     def set(self, **values: Any) -> None:
         """Other settings (``end_time``, ``rt_priority``), read by the loop at its next tick."""
         with self.cv:
             for k, v in values.items():
                 setattr(self.settings, k, v)
-            self.cv.notify_all()
+            self._notify()
 
     def publish_clock(self, t_ns: int) -> None:
         if t_ns > self.clock_max_ns:
@@ -239,10 +241,22 @@ class SimRunner:
             if not self.stopped:
                 self.port.failed(f'simulation loop stopped: {exc!r}')
 
+    def _notify(self) -> None:
+        """Under cv: wake the loop (and the callers waiting on it), counted."""
+        self._wakes += 1
+        self.cv.notify_all()
+
     def _wait(self, timeout: float) -> None:
+        """Wait up to ``timeout`` s for a notification the loop has not looked at yet.
+
+        The loop marks what it has seen (:attr:`_looked`) whenever it reads the shared state under
+        cv; a notification between that read and this wait (a coil/force message that arrived
+        just after the handshake found the horizon short) ends the wait at once instead of being
+        lost for the whole timeout (50 ms per control instant in lockstep)."""
         with self.cv:
             if not self.stopped:
-                self.cv.wait(timeout)
+                self.cv.wait_for(lambda: self._wakes != self._looked or self.stopped, timeout)
+            self._looked = self._wakes
 
     def _take_progress(self, now: float) -> None:
         latest = self.port.take_progress()
@@ -254,7 +268,7 @@ class SimRunner:
         while not self.stopped and not self.port.recorder_ready():
             with self.cv:
                 self._pause_seen = self._pause_req   # nothing is published while waiting
-                self.cv.notify_all()
+                self._notify()
             self._wait(0.05)
         self.port.log('info', 'recorder is up')
 
@@ -275,6 +289,7 @@ class SimRunner:
         while not self.stopped:
             # --- requests from the services / parameters ---------------------------
             with self.cv:
+                self._looked = self._wakes
                 if self._reset_req:
                     self._reset_run()
                     chunk, need_initial, end_reported = None, True, False
@@ -292,7 +307,7 @@ class SimRunner:
                 sync = self.settings.sync
                 if self._pause_seen != self._pause_req:
                     self._pause_seen = self._pause_req   # nothing is published between here and the wait
-                    self.cv.notify_all()
+                    self._notify()
             now = time.perf_counter()
             if now >= next_graph_check:   # is a recorder there? (cheap; twice a second)
                 next_graph_check = now + 0.5
@@ -303,6 +318,7 @@ class SimRunner:
             # --- the next tick to publish ------------------------------------------
             if need_initial:
                 with self.cv:
+                    self._looked = self._wakes
                     known = not sync or not self.schedule.waiting_epoch
                     if known:
                         chunk = self.core.initial_chunk(self.schedule)
@@ -355,7 +371,7 @@ class SimRunner:
                 with self.cv:
                     self._step_done += 1
                     self.pacer.reanchor()
-                    self.cv.notify_all()
+                    self._notify()
 
     def _publish_tick(self, chunk: Chunk, i: int) -> None:
         t_ns = int(chunk.ticks_ns[i])
@@ -403,12 +419,13 @@ class SimRunner:
         self._reset_req = False
         self.pacer.reanchor()
         self.publish_clock(0)
-        self.cv.notify_all()
+        self._notify()
         self.port.log('info', 'reset: initial state, t = 0')
 
     def _advance(self, sync: bool, end_ns: int | None) -> tuple[Chunk | None, str]:
         """The next chunk: (chunk, 'ok'), (None, 'blocked') waiting for coil/force, (None, 'end')."""
         with self.cv:
+            self._looked = self._wakes
             b = self.core.next_boundary(self.schedule, sync, end_ns)
             if b is None:
                 ended = end_ns is not None and self.core.t_ns >= end_ns
@@ -493,7 +510,7 @@ class SimRunner:
                 break
             with self.cv:
                 self._pause_seen = self._pause_req   # nothing is published any more
-                self.cv.notify_all()
+                self._notify()
             self._wait(0.01)
         self.port.flush(max(1.0, deadline - time.monotonic()))
         self.port.finished()
