@@ -149,3 +149,20 @@ def test_keep_up_report_only_when_the_recorder_explains_the_shortfall():
     bp.allows(1011 * MS, PERIOD, 2.04)
     assert bp.keep_up(2620 * MS, 4.0, 1.0) is None
     assert bp.keep_up(5000 * MS, 6.0, 0.0) is None         # as fast as possible: no target
+
+
+def test_a_recorder_joining_a_running_simulation_does_not_freeze_it():
+    """Issue O: a recorder that joined a real-time run at t = 5 s froze it for 5.00 s (no /clock):
+    the window waited for its first progress, which it could send only after the next /clock.
+    The window of a joining recorder starts at the last tick published."""
+    bp = BackPressure(lead=250, stale=5.0)
+    assert bp.allows(5_000 * MS, PERIOD, 100.0)                  # no recorder yet
+    bp.recorder_present(True, 100.0, published_ns=5_000 * MS)   # one appears on the graph
+    assert bp.allows(5_001 * MS, PERIOD, 100.0) and bp.allows(5_250 * MS, PERIOD, 100.0)
+    assert not bp.allows(5_251 * MS, PERIOD, 100.0), 'the window still holds the run for the recorder'
+    bp.report(5_100 * MS, 100.1, clock_max_ns=5_250 * MS)
+    assert bp.allows(5_350 * MS, PERIOD, 100.1)
+    # a recorder there from the start (wait_for_recorder): nothing published, nothing changes
+    start = BackPressure(lead=250)
+    start.recorder_present(True, 0.0, published_ns=-1)
+    assert start.progress_ns == -1 and not start.allows(300 * MS, PERIOD, 0.0)

@@ -129,9 +129,15 @@ class BackPressure:
         self._blocked_at = None
         self._win = None
 
-    def recorder_present(self, present: bool, now: float) -> None:
+    def recorder_present(self, present: bool, now: float, published_ns: int = -1) -> None:
+        """Whether a recorder publishes progress (checked on the graph); ``published_ns``: the last
+        tick published.  A recorder that joins a running simulation cannot record what went out
+        before it came: the window starts at the last tick published, not at its first report,
+        which it could only make after the next /clock (the loop held that back for
+        :attr:`stale` seconds: a 5 s freeze of a real-time run)."""
         if present and not self.present:
             self._seen = now           # a new recorder: give it time to report
+            self.progress_ns = max(self.progress_ns, published_ns)
         self.present = present
 
     def report(self, t_ns: int, now: float, clock_max_ns: int) -> None:

@@ -311,7 +311,7 @@ class SimRunner:
             now = time.perf_counter()
             if now >= next_graph_check:   # is a recorder there? (cheap; twice a second)
                 next_graph_check = now + 0.5
-                self.backpressure.recorder_present(self.port.recorder_present(), now)
+                self.backpressure.recorder_present(self.port.recorder_present(), now, self.published_ns)
             if paused and not stepping and not need_initial:
                 self._wait(0.1)
                 continue
