@@ -197,3 +197,27 @@ def test_pause_step_reset(runners):
     resumed = port.ticks[n + 1:]
     assert resumed[:6] == [k * MS for k in range(6)]
     assert r.step() == (False, 'step needs the simulation paused (call ~/pause with true first)')
+
+
+def test_the_summary_factor_leaves_pauses_and_resets_out(runners):
+    """Issue O: after pauses and resets the exit line printed a 'mean real-time factor' of 0.098 for
+    a run at real time: simulated time over the wall time from the first to the last tick, pauses
+    and the time lost to resets included."""
+    import time
+    import re
+    port = FakePort()
+    r = runners(port, rtf=1.0)
+    r.receive_force(0, 0.0)
+    r.start()
+    wait(lambda: len(port.ticks) > 200)
+    r.pause(True)
+    time.sleep(1.0)   # a pause of 1 s of wall time: the thing to leave out, not a synchronisation
+    r.pause(False)
+    assert r.reset()
+    r.receive_force(0, 0.0)
+    wait(lambda: port.ticks and port.ticks[-1] > 300 * MS)
+    r.stop()
+    line = r.summary()[0]
+    rtf = float(re.search(r'mean real-time factor ([\d.]+)', line).group(1))
+    assert 0.5 < rtf < 1.05, line   # the old figure: about 0.25 (0.3 s simulated in 1.3 s of wall)
+    assert 'left out of the factor' in line

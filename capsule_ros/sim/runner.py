@@ -127,6 +127,12 @@ class SimRunner:
         self.handshake_waits = 0           #: times the loop waited for a coil/force horizon
         self.first_tick_wall: float | None = None
         self.last_tick_wall = 0.0
+        # the real-time factor of the summary: simulation time advanced over wall time while
+        # running, between consecutive ticks of one epoch (pauses, steps and resets left out)
+        self.run_sim_ns = 0
+        self.run_wall = 0.0
+        self._prev_tick: tuple[int, float] | None = None
+        self.gaps = 0                      #: pauses, steps and resets left out of the factor
         self._pending_events: deque = deque()
         self._control: tuple[Chunk, int] | None = None   #: the latest control instant published
         self.control_states = 0            #: capsule/control_state published (republications too)
@@ -313,6 +319,7 @@ class SimRunner:
                 next_graph_check = now + 0.5
                 self.backpressure.recorder_present(self.port.recorder_present(), now, self.published_ns)
             if paused and not stepping and not need_initial:
+                self._leave_out()
                 self._wait(0.1)
                 continue
             # --- the next tick to publish ------------------------------------------
@@ -368,6 +375,7 @@ class SimRunner:
                 self.port.log('warning', report.message(self.settings.recorder_name, self.settings.policy))
             chunk.pos += 1
             if stepping:
+                self._leave_out()
                 with self.cv:
                     self._step_done += 1
                     self.pacer.reanchor()
@@ -386,9 +394,20 @@ class SimRunner:
         self.port.publish_tick(chunk, i, events)
         self.published_ns = t_ns
         self.ticks_published += 1
-        self.last_tick_wall = time.perf_counter()
+        self.last_tick_wall = now = time.perf_counter()
         if self.first_tick_wall is None:
-            self.first_tick_wall = self.last_tick_wall
+            self.first_tick_wall = now
+        prev = self._prev_tick
+        if prev is not None and t_ns > prev[0]:
+            self.run_sim_ns += t_ns - prev[0]
+            self.run_wall += now - prev[1]
+        self._prev_tick = (t_ns, now)
+
+    def _leave_out(self) -> None:
+        """The time up to the next tick is no running time (a pause, a step, a reset)."""
+        if self._prev_tick is not None:
+            self._prev_tick = None
+            self.gaps += 1
 
     def _publish_control(self, chunk: Chunk, i: int) -> None:
         self._control = (chunk, i)
@@ -413,6 +432,7 @@ class SimRunner:
         self.schedule.reset(0 if self.settings.sync else None)
         self._pending_events.clear()
         self._control = None
+        self._leave_out()
         self.backpressure.reset(time.perf_counter())
         self.published_ns = -1
         self.clock_max_ns = -1
@@ -523,9 +543,12 @@ class SimRunner:
             wall = self.last_tick_wall - self.first_tick_wall   # first to last tick published
             t = max(self.published_ns, 0) * 1e-9
             waited = self.backpressure.waited
+            rtf = self.run_sim_ns * 1e-9 / self.run_wall if self.run_wall > 0 else 0.0
+            left_out = (f' ({self.gaps} pause(s), step(s) and reset(s) left out of the factor)'
+                        if self.gaps else '')
             lines.append(
                 f'published {self.ticks_published} ticks, t = {t:.6f} s in {wall:.3f} s wall '
-                f'(mean real-time factor {t / wall if wall > 0 else 0.0:.3f}), x_c = {self.core.state.x_c:.6g} m, '
+                f'(mean real-time factor {rtf:.3f}){left_out}, x_c = {self.core.state.x_c:.6g} m, '
                 f'late coil/force messages: {self.schedule.late_count}, stale re-sends ignored: '
                 f'{self.schedule.stale_count}, foreign stamps refused: '
                 f'{self.schedule.foreign_count}, control states: {self.control_states}'
