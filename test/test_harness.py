@@ -1,5 +1,6 @@
 """The controller-testing harness (capsule_ros.testing) and the example controller over real DDS."""
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,3 +56,16 @@ def test_never_gets_there(capsule_sim):
     assert 'condition not met within 0.5 s of simulation time' in out
     kept = [line.split('kept at ', 1)[1].strip() for line in out.splitlines() if 'kept at ' in line]
     assert kept and Path(kept[0]).is_file() and Path(kept[0]).stat().st_size > 0
+
+
+def test_a_dead_controller_is_reported_even_when_the_condition_was_met(capsule_sim, tmp_path):
+    """Issue O: run_until returned a state that met the condition although the controller had died."""
+    crash = tmp_path / 'crash.py'
+    crash.write_text('import sys\nsys.exit(3)\n')
+    run = capsule_sim(record=False)
+    run.set_excitation(amplitude=0.015, frequency=20.0, duty_cycle=0.3)
+    run.run_until(lambda s: s['t'] >= 0.1, sim_time=5.0)
+    ctl = run.start_controller([sys.executable, str(crash)])
+    ctl.proc.wait(30)
+    with pytest.raises(AssertionError, match='a process died during the run'):
+        run.run_until(lambda s: s['t'] >= 0.0, sim_time=5.0)   # met by the states already there

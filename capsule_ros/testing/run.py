@@ -105,6 +105,10 @@ class CapsuleRun:
     def _died(self) -> bool:
         return any(not p.alive() for p in self.processes)
 
+    def _crashed(self) -> bool:
+        """A process ended by a signal or with a non-zero exit code (end_time's exit 0 is no crash)."""
+        return any(not p.alive() and p.returncode != 0 for p in self.processes)
+
     def _death_report(self) -> str:
         lines = []
         for p in self.processes:
@@ -182,6 +186,8 @@ class CapsuleRun:
             items = self._states.snapshot()
             for s in items[seen[0]:]:
                 if s['t'] >= t0 and condition(s):
+                    if self._crashed():   # a controller that died is a failure, condition met or not
+                        raise AssertionError(f'a process died during the run:\n{self._death_report()}')
                     return s
                 if s['t'] > t0 + sim_time:
                     raise AssertionError(
