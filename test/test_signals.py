@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO, ros_env, start_node, wait_until
+from conftest import DOMAIN_ID, REPO, ros_env, start_node, wait_until
 
 #: a node's clean exit after a signal: the recorder drains <= 1 s, the simulator flushes <= 2 s
 EXIT_WAIT = 60.0
@@ -118,6 +118,46 @@ def test_one_sigint_ends_simulator_and_driver_together(tmp_path):
             sim.stop()
 
 
+STUCK_NODE = textwrap.dedent('''
+    import sys
+    from rclpy.node import Node
+    from rclpy.signals import uninstall_signal_handlers
+    from capsule_ros.nodes._common import run_node
+
+    class Stuck(Node):
+        """The hang's worst case: rclpy's handler never shuts the context down (uninstalled),
+        a KeyboardInterrupt would be swallowed, and the executor waits in C without a timeout."""
+        def __init__(self):
+            super().__init__('stuck_node')
+            uninstall_signal_handlers()
+        def spin_with(self, executor):
+            print('spinning', flush=True)
+            while self.context.ok():
+                try:
+                    executor.spin_once()
+                except KeyboardInterrupt:
+                    print('swallowed', flush=True)
+
+    sys.exit(run_node(Stuck, sys.argv))
+''')
+
+
+def test_one_signal_ends_a_node_stuck_in_its_wait(tmp_path):
+    """A node that would swallow a KeyboardInterrupt and waits in C without a timeout, with
+    rclpy's own signal handler gone: one SIGINT still ends it, exit 0 (run_node's guard sees the
+    signal on the wake-up pipe, shuts the context down and wakes the executor after 1 s; without
+    the guard it waits for good)."""
+    from capsule_ros.processes import NodeProcess
+    proc = NodeProcess('stuck', [sys.executable, '-c', STUCK_NODE], tmp_path, ros_env(), cwd=REPO)
+    try:
+        wait_until(lambda: 'spinning' in proc.output() or not proc.alive(), 120, 'the node spinning')
+        proc.proc.send_signal(signal.SIGINT)
+        assert _ended(proc, 30) == 0, proc.output()[-3000:]
+        assert 'Traceback' not in proc.output(), proc.output()[-3000:]
+    finally:
+        proc.stop()
+
+
 # --- nodes end with their parent ----------------------------------------------------------
 def _children_of(pid: int) -> list[int]:
     """Pids whose parent is ``pid`` (a scan of /proc)."""
@@ -151,15 +191,27 @@ def _start_time(pid: int) -> str:
 
 
 def _kill_leftovers(starts: dict[int, str]) -> None:
-    """SIGKILL what is left of a test's children (a failed test must not leave nodes behind)."""
-    for pid, start in starts.items():
-        if not _gone(pid, start):
+    """End what is left of a test's children (a failed test must not leave nodes behind):
+    SIGINT, then SIGKILL after 10 s (a SIGKILLed participant may leave Fast DDS shared memory
+    behind that stalls later ones)."""
+    for sig, wait in ((signal.SIGINT, 10.0), (signal.SIGKILL, 0.0)):
+        left = {pid: t for pid, t in starts.items() if not _gone(pid, t)}
+        for pid in left:
             try:
-                os.kill(pid, signal.SIGKILL)
+                os.kill(pid, sig)
             except ProcessLookupError:
                 pass
+        if wait:
+            try:
+                wait_until(lambda: all(_gone(pid, t) for pid, t in left.items()), wait, 'leftovers')
+            except AssertionError:
+                continue
 
 
+# The parent is no DDS participant, and its children end cleanly: these tests use the session's
+# domain (a participant SIGKILLed in the middle of creating a Fast DDS shared-memory port leaves a
+# segment that stalls the next participant on that port for good, inside Fast DDS: seen here
+# once on a domain of the range test_nodes_faults.py SIGKILLs nodes in).
 def _kill_parent_and_wait(parent: subprocess.Popen, starts: dict[int, str], timeout: float = 60.0) -> None:
     children = sorted(starts)
     parent.send_signal(signal.SIGKILL)
@@ -172,12 +224,11 @@ def test_capsule_ros_run_killed_leaves_no_nodes(tmp_path):
     """``capsule-ros run --record`` killed with SIGKILL: recorder, simulator and coil driver all
     end (they used to run on for good, parent pid 1), and the recording is complete: the
     children get SIGTERM from the kernel (PR_SET_PDEATHSIG) and stop as on Ctrl-C."""
-    from capsule_ros.testing import fresh_domain_id
     out = tmp_path / 'run.mcap'
     logs = tmp_path / 'logs'
     parent = subprocess.Popen(
         [sys.executable, '-m', 'capsule_ros.cli', 'run', '--record', str(out), '--log-dir', str(logs),
-         '--domain-id', str(fresh_domain_id()), '--rtf', '1'],
+         '--domain-id', str(DOMAIN_ID), '--rtf', '1'],
         cwd=REPO, env=ros_env(), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL, start_new_session=True)
     starts: dict[int, str] = {}
@@ -227,10 +278,9 @@ def test_nodes_started_from_a_thread_end_with_their_parent(tmp_path):
     that thread ends): the nodes keep running after the thread ended, and when the parent is
     SIGKILLed their own watch (run_node: ``getppid()`` changed) stops each as on SIGTERM, the
     recording complete."""
-    from capsule_ros.testing import fresh_domain_id
     out = tmp_path / 'run.mcap'
     logs = tmp_path / 'logs'
-    parent = subprocess.Popen([sys.executable, '-c', PARENT, str(fresh_domain_id()), str(out), str(logs)],
+    parent = subprocess.Popen([sys.executable, '-c', PARENT, str(DOMAIN_ID), str(out), str(logs)],
                               cwd=REPO, env=ros_env(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                               start_new_session=True, text=True)
     starts: dict[int, str] = {}

@@ -56,6 +56,8 @@ class _Signals:
         self.stopping = False
         #: monotonic time of the first signal
         self.first: float | None = None
+        #: set once the node spins: from then on a signal raises nothing (see :meth:`_handler`)
+        self.spinning = False
         #: set when the clean-up begins
         self.cleaning = False
         self.installed = False
@@ -73,7 +75,13 @@ class _Signals:
         if self.stopping:
             return
         self.stopping = True    # before raising: a second signal never raises again
-        raise KeyboardInterrupt
+        if self.spinning:
+            # rclpy's handler has shut the context down, which ends the spin (and the guard makes
+            # sure of it).  No KeyboardInterrupt: raised in the main thread in the middle of an
+            # executor callback (the recorder's flush timer writing a chunk) it left a record
+            # half written in the middle of the MCAP file
+            return
+        raise KeyboardInterrupt   # starting up: nothing to lose, and node construction stops
 
 
 def _expected_parent() -> int:
@@ -103,29 +111,61 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _signal_pipe() -> int | None:
+    """A pipe Python's C-level signal handler writes each signal's number to at once
+    (``signal.set_wakeup_fd``), whichever thread runs it and even while the main thread is stuck
+    in C (where the Python handler cannot run); the read end, or None."""
+    try:
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        os.set_blocking(r, False)
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except (OSError, ValueError):   # not the main thread
+        return None
+    return r
+
+
 def _guard(parent: int, signals: _Signals, context: Any, executor: Any) -> None:
     """Daemon thread: the node ends with its parent, and one signal always ends it.
 
     * once the parent is gone (``getppid()`` changed: re-parented to init or a subreaper), it
       stops this node as SIGTERM does, so the recorder completes its file;
-    * once a signal came and the context is still up ``SIGNAL_GRACE`` s later (once in 8 Ctrl-Cs
-      a node printed nothing and spun on until a second SIGINT), it shuts the context down and
-      wakes the executor, which ends any spin (``spin_with`` loops on ``context.ok()``).
+    * once a signal came and the clean-up has not begun ``SIGNAL_GRACE`` s later (once in 8
+      Ctrl-Cs a node printed nothing and spun on until a second SIGINT), it shuts the context
+      down and wakes the executor, which ends any spin (``spin_with`` loops on
+      ``context.ok()``).  The signal is seen on the wake-up pipe, not through the Python
+      handler, which only runs once the main thread runs Python again.
     """
+    import select
     import threading
+    pipe = _signal_pipe()
 
     def watch() -> None:
+        watched, first = parent, None
         while not signals.cleaning:
-            if parent and os.getppid() != parent:
-                print(f'[capsule_ros] the parent process {parent} is gone: stopping', file=sys.stderr,
+            if watched and os.getppid() != watched:
+                print(f'[capsule_ros] the parent process {watched} is gone: stopping', file=sys.stderr,
                       flush=True)
-                os.kill(os.getpid(), signal.SIGTERM)
-                return
-            first = signals.first
-            if first is not None and time.monotonic() - first > SIGNAL_GRACE and context.ok():
-                context.try_shutdown()
-                executor.wake()
-            time.sleep(GUARD_POLL)
+                os.kill(os.getpid(), signal.SIGTERM)   # seen on the pipe too
+                watched = 0
+            if pipe is not None:
+                ready, _, _ = select.select([pipe], [], [], GUARD_POLL)
+                try:
+                    if ready and os.read(pipe, 64) and first is None:
+                        first = time.monotonic()
+                except OSError:
+                    pass
+            else:
+                time.sleep(GUARD_POLL)
+            if first is None:
+                first = signals.first
+            if first is not None and time.monotonic() - first > SIGNAL_GRACE and not signals.cleaning:
+                try:
+                    if context.ok():
+                        context.try_shutdown()
+                    executor.wake()
+                except Exception:  # noqa: BLE001 - the clean-up began meanwhile
+                    pass
 
     threading.Thread(target=watch, name='capsule_node_guard', daemon=True).start()
 
@@ -194,10 +234,11 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
     Returns a process exit code (2 when the node refused its configuration, or
     rcl its command line: a params file it cannot read, a bad ``-p``).
 
-    Signals: the first SIGINT/SIGTERM stops the node; later ones (``ros2 launch``
-    forwards the terminal's) are ignored until the clean-up is done, and stay ignored
-    afterwards (this is the process's main: it exits next).  When the parent process
-    dies, the node stops as on SIGTERM.
+    Signals: the first SIGINT/SIGTERM stops the node (while it starts, a KeyboardInterrupt;
+    while it spins, the context's shutdown: never an exception in the middle of a callback);
+    later ones (``ros2 launch`` forwards the terminal's) are ignored until the clean-up is
+    done, and stay ignored afterwards (this is the process's main: it exits next).  When the
+    parent process dies, the node stops as on SIGTERM.
     """
     prepare_environment()
     argv = list(args) if args is not None else list(sys.argv)
@@ -253,6 +294,7 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
             finally:
                 profile.close()
             executor.add_node(node)
+            signals.spinning = True
             spin_with = getattr(node, 'spin_with', None)
             if callable(spin_with):
                 spin_with(executor)
