@@ -128,7 +128,7 @@ def run_recorded(tmp: Path, sim_seconds: float, rate: float, k: int) -> dict[str
     conf.write_text(yaml.safe_dump(cfg))
     logs = tmp / f'rec{k}_logs'
     bag = tmp / f'rec{k}.mcap'
-    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.025', '--rtf', '0', '--duration',
+    cmd = [sys.executable, '-m', 'capsule_ros.cli', 'run', '--amplitude', '0.025', '--rtf', '0', '--duration',
            str(sim_seconds), '--record', str(bag), '--log-dir', str(logs), '--domain-id', str(DOMAIN),
            '--timeout', '900', '--config', str(conf)]
     subprocess.run(cmd, env=child_env(DOMAIN, {'PYTHONPATH': str(REPO)}), cwd=str(REPO), check=True,

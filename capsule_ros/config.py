@@ -371,3 +371,19 @@ def load_capsule_params(path: str | os.PathLike | None = None,
                                  '(and for the node), as strtod finds it out of the range of a '
                                  'double')
     return CapsuleParams.from_flat(flat, strict=True)
+
+
+def check_start_values(config: Path, physical: Mapping[str, Any], coil: Mapping[str, Any]) -> Any:
+    """Check what the simulator and the coil driver will start with, before they start: the
+    model parameters of ``config`` with ``physical`` overrides (the model's ranges and
+    cross-checks) and the driver's amplitude, frequency and duty cycle (the file's with ``coil``,
+    by the driver's own rule).  Returns the CapsuleParams; raises ParameterError naming the value."""
+    from .sim.contract import COIL_DRIVER_NODE
+    from .sim.wave import check_value
+
+    params = load_capsule_params(config, dict(physical))
+    values = {**load_parameters_file(config, COIL_DRIVER_NODE), **coil}
+    for name in ('amplitude', 'frequency', 'duty_cycle'):
+        if name in values:
+            check_value(name, values[name])
+    return params

@@ -1,6 +1,6 @@
 """One place to start, watch and stop a group of capsule_ros nodes as processes.
 
-``capsule-ros run`` (:mod:`capsule_ros.launcher`), the main job (:mod:`capsule_ros.demo`) and the
+``capsule-ros run`` (:mod:`capsule_ros.cli.run`), the main job (:mod:`capsule_ros.cli.demo`) and the
 controller-test harness (:mod:`capsule_ros.testing.run`) all start the same node group: one
 ``ROS_DOMAIN_ID`` with loopback discovery (:func:`capsule_ros.processes.child_env`), the params
 file followed by one generated file of node-specific overrides (it wins over the file's node

@@ -19,9 +19,12 @@ from typing import Any, Mapping, Sequence
 
 from .paths import ament_prefix_path
 
-__all__ = ['child_env', 'fresh_domain_id', 'pick_domain_id', 'param_text', 'param_args',
-           'node_command', 'NodeProcess']
+__all__ = ['child_env', 'fresh_domain_id', 'pick_domain_id', 'domain_from_env', 'param_text', 'param_args',
+           'node_command', 'NodeProcess', 'DOMAIN_IDS']
 
+#: the ROS_DOMAIN_ID values DDS can use: its discovery ports 7400 + 250 d + ... stay below
+#: 65536 up to 232 (Fast DDS refuses more: "Calculated port number is too high")
+DOMAIN_IDS = (0, 232)
 #: domain ids :func:`fresh_domain_id` hands out (``CAPSULE_ROS_DOMAIN_RANGE=lo-hi`` to change).  Every
 #: range here stays at or below 101, as the ROS docs advise for Linux: the ports of domain d are
 #: 7400 + 250 d + ..., and from d = 102 on they fall inside the ephemeral port range (32768-60999),
@@ -69,6 +72,21 @@ def fresh_domain_id() -> int:
 def pick_domain_id(lo: int = PICK_RANGE[0], hi: int = PICK_RANGE[1]) -> int:
     """A domain id in [lo, hi] whose discovery ports look free, starting from a pid-based offset."""
     return _first_free(lo, hi, os.getpid())
+
+
+def domain_from_env() -> int | None:
+    """$ROS_DOMAIN_ID as a domain id, None when unset or empty; ValueError naming it if unusable."""
+    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return None
+    lo, hi = DOMAIN_IDS
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f'ROS_DOMAIN_ID in the environment is not an integer: {text!r}') from None
+    if not lo <= value <= hi:
+        raise ValueError(f'ROS_DOMAIN_ID in the environment must be in {lo}-{hi}, got {text!r}')
+    return value
 
 
 def child_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str, str]:

@@ -81,6 +81,17 @@ def test_imports_go_downward_only(path, parts):
 
 def test_every_package_has_a_layer():
     """A new top-level module or package must be given its place in docs/architecture.md."""
-    tools = {'cli', 'nodes', 'launcher', 'demo', 'live', 'testing', '__main__'}
+    tools = {'cli', 'nodes', 'live', 'testing', '__main__'}
     tops = {p[1] for _, p in _modules() if len(p) > 1}
     assert tops <= set(ALLOWED) | SHARED | tools, tops - set(ALLOWED) - SHARED - tools
+
+
+BELOW_CLI = [(p, parts) for p, parts in _modules() if len(parts) > 1 and parts[1] not in ('cli', '__main__')]
+
+
+@pytest.mark.parametrize('path, parts', BELOW_CLI, ids=['.'.join(p[1:]) for _, p in BELOW_CLI])
+def test_nothing_imports_back_up_from_the_cli(path, parts):
+    """The command line is the top: nodes/, testing/, live/ and the helpers never import from cli/
+    (issue K: cli/run.py -> launcher.py -> cli/options.py ran back up)."""
+    bad = [name for name in _imports(path, parts) if name and name.split('.')[:2] == ['capsule_ros', 'cli']]
+    assert not bad, f'{".".join(parts)} imports {bad} from the command line'

@@ -65,7 +65,7 @@ def test_a_params_file_rcl_cannot_read_is_refused_before_any_node(name, tmp_path
 def test_a_number_with_an_exponent_is_read_as_rcl_reads_it(tmp_path):
     """``1e5`` (no dot, no exponent sign) is text in YAML 1.1 but the number 1e5 for rcl (strtod):
     the launcher's check accepts it and the model gets that number, as the node would."""
-    from capsule_ros.launcher import check_start_values
+    from capsule_ros.config import check_start_values
     config = tmp_path / 'exp.yaml'
     config.write_text(_edit('young_modulus: 100000.0', 'young_modulus: 1e5')
                       .replace('stiffness: 62.0', 'stiffness: 62'))

@@ -208,7 +208,7 @@ def test_a_recording_holds_the_markers_and_renders(tmp_path):
 
     end = 0.5
     bag = tmp_path / 'run.mcap'
-    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.03', '--duty-cycle', '0.3', '--rtf', '0',
+    cmd = [sys.executable, '-m', 'capsule_ros.cli', 'run', '--amplitude', '0.03', '--duty-cycle', '0.3', '--rtf', '0',
            '--duration', str(end), '--record', str(bag), '--domain-id', str(DOMAIN_ID),
            '--log-dir', str(tmp_path / 'logs'), '--timeout', '150', '--config', str(DEFAULT_CONFIG)]
     proc = subprocess.run(cmd, cwd=str(REPO), env=ros_env(), capture_output=True, text=True, timeout=200)

@@ -38,7 +38,7 @@ def _ns(msg) -> int:
 
 def test_launcher_recording_has_every_published_message(tmp_path):
     bag = tmp_path / 'run.mcap'
-    cmd = [sys.executable, '-m', 'capsule_ros.launcher', '--amplitude', '0.025', '--rtf', '0',
+    cmd = [sys.executable, '-m', 'capsule_ros.cli', 'run', '--amplitude', '0.025', '--rtf', '0',
            '--duration', str(END), '--record', str(bag), '--summary', '--domain-id', str(DOMAIN_ID),
            '--log-dir', str(tmp_path / 'logs'), '--timeout', '150', '--config', str(DEFAULT_CONFIG)]
     proc = subprocess.run(cmd, cwd=str(REPO), env=ros_env(), capture_output=True, text=True, timeout=200)

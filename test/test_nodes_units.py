@@ -221,10 +221,11 @@ def test_launch_file_names_the_executables():
 
 
 def test_launcher_refuses_unknown_set_and_picks_a_domain(capsys):
-    from capsule_ros import launcher
-    assert launcher.main(['--set', 'no.such=1']) == 2
+    from capsule_ros.cli import main
+    from capsule_ros.processes import pick_domain_id
+    assert main(['run', '--set', 'no.such=1']) == 2
     assert 'no.such' in capsys.readouterr().err
-    d = launcher.pick_domain_id(10, 101)
+    d = pick_domain_id(10, 101)
     assert 10 <= d <= 101
 
 

@@ -1,7 +1,7 @@
 """``capsule-ros``: the command line of capsule_ros (no ROS needed except for ``run``).
 
 One module per group of subcommands, each with ``register(subparsers)``; they
-import downward only (model, analysis, bag, launcher), never this package.
+import downward only (model, analysis, bag, nodegroup, processes), never back up from below.
 """
 from __future__ import annotations
 

@@ -5,6 +5,9 @@ import argparse
 
 from ..live import DEFAULT_PORT
 
+#: ``capsule_ros.live.foxglove_bridge.DEFAULT_CLIENT_BUFFER_MB`` (that module needs rclpy)
+DEFAULT_CLIENT_BUFFER_MB = 8.0
+
 __all__ = ['register', 'cmd_foxglove']
 
 
@@ -27,6 +30,11 @@ def register(subparsers) -> None:
                    help='bridge only these topics (names as the recorder\'s topics parameter; '
                         'relative names are taken from /; commas also separate); default: all '
                         'but hidden ones (a name part starting with _)')
+    p.add_argument('--client-buffer', default=str(DEFAULT_CLIENT_BUFFER_MB), metavar='MB',
+                   help=f'at most this many MB (10^6 bytes) of messages wait for one client '
+                        f'(default {DEFAULT_CLIENT_BUFFER_MB:g}); a client that reads slower loses '
+                        f'the oldest, counted and warned about, and costs no more memory; the '
+                        f'other clients are not affected')
     p.set_defaults(func=cmd_foxglove)
 
 
@@ -37,4 +45,4 @@ def cmd_foxglove(args: argparse.Namespace) -> int:
     domain_from_env()   # an unusable $ROS_DOMAIN_ID is refused here, not by rcl's traceback
 
     return serve(host=args.host, port=args.port, topics=args.topics,
-                 explicit_host=args.host is not None)
+                 explicit_host=args.host is not None, client_buffer_mb=args.client_buffer)

@@ -8,9 +8,7 @@ import os
 __all__ = ['finite', 'positive', 'nonneg', 'positive_int', 'within', 'check_workload', 'domain_id',
            'domain_from_env', 'DOMAIN_IDS']
 
-#: the ROS_DOMAIN_ID values DDS can use: its discovery ports 7400 + 250 d + ... stay below
-#: 65536 up to 232 (Fast DDS refuses more: "Calculated port number is too high")
-DOMAIN_IDS = (0, 232)
+from ..processes import DOMAIN_IDS, domain_from_env  # noqa: F401 - the options' own names for them
 
 
 def finite(text: str) -> float:
@@ -69,17 +67,6 @@ def domain_id(text: str) -> int:
     if not DOMAIN_IDS[0] <= value <= DOMAIN_IDS[1]:
         raise argparse.ArgumentTypeError(f'must be in {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]}, got {text!r}')
     return value
-
-
-def domain_from_env() -> int | None:
-    """$ROS_DOMAIN_ID as a domain id, None when unset or empty; ValueError naming it if unusable."""
-    text = os.environ.get('ROS_DOMAIN_ID', '').strip()
-    if not text:
-        return None
-    try:
-        return domain_id(text)
-    except argparse.ArgumentTypeError as exc:
-        raise ValueError(f'ROS_DOMAIN_ID in the environment {exc}') from None
 
 
 def within(lo: float, hi: float, lo_open: bool = False):

@@ -1,13 +1,282 @@
-"""``capsule-ros run``: simulator, coil driver and recorder together, where ``ros2 launch`` is absent."""
+"""``capsule-ros run``: simulator, coil driver and (optionally) recorder together, without ``ros2 launch``.
+
+Also ``python -m capsule_ros.cli run``.  Every
+child runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and one
+``ROS_DOMAIN_ID`` (the environment's, else a free-looking one, printed).
+Parameters: the params file (default: the installed ``config/default.yaml``)
+plus a generated overrides file with node-specific sections (a plain
+``-p`` would lose against the node's section of the params file).
+
+With ``--duration`` the simulator stops at that sim time (``end_time``) and
+exits once the recorder has everything; the launcher then stops the coil
+driver and the recorder (SIGINT, so the MCAP file is closed properly) and,
+with ``--summary``, prints what happened, read back from the recording.
+"""
 from __future__ import annotations
 
-__all__ = ['register']
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from ..config import check_start_values
+from ..launch_args import LaunchArgumentError
+from ..nodegroup import NodeGroup
+from ..processes import DOMAIN_IDS, domain_from_env, pick_domain_id
+from ..sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from .options import domain_id, finite, nonneg
+
+__all__ = ['register', 'add_arguments', 'run', 'summarize']
+
+#: simulator parameters besides the physical ones (``--set`` accepts these too)
+SIMULATOR_SETTINGS = {'contact_model', 'initial_position', 'publish_rate', 'real_time_factor', 'coil_sync',
+                      'recorder_lead', 'backpressure', 'history_depth', 'wait_for_recorder', 'end_time',
+                      'realtime_priority', 'marker_rate', 'marker_force_scale', 'lockstep', 'control_period'}
 
 
 def register(sub) -> None:
-    """Add ``run`` to the ``capsule-ros`` parser (the launcher needs ROS only when it runs)."""
-    from .. import launcher
+    """Add ``run`` to the ``capsule-ros`` parser (ROS is needed only when it runs)."""
     p = sub.add_parser('run', help='start simulator, coil driver and recorder together '
                                    '(where ros2 launch is not available)')
-    launcher.add_arguments(p)
-    p.set_defaults(func=launcher.run)
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``capsule-ros run``."""
+    p.add_argument('--config', metavar='FILE', help='ROS 2 parameters file (default: installed config/default.yaml)')
+    p.add_argument('--set', metavar='NAME=VALUE', action='append', default=[],
+                   help='simulator parameter override, e.g. --set folds.height=[0.0033] (repeatable)')
+    p.add_argument('--amplitude', type=nonneg, help='coil driver P_d [N]')
+    p.add_argument('--frequency', type=finite, help='coil driver frequency [Hz]')
+    p.add_argument('--duty-cycle', type=finite, help='coil driver duty cycle D')
+    p.add_argument('--real-time-factor', '--rtf', type=nonneg, dest='rtf',
+                   help='simulator real_time_factor (0 = as fast as possible)')
+    p.add_argument('--publish-rate', type=finite, help='simulator publish_rate [Hz]')
+    p.add_argument('--duration', type=nonneg, default=0.0,
+                   help='stop after this much sim time [s] (0 = until Ctrl-C)')
+    p.add_argument('--record', metavar='FILE.mcap', help='record to this MCAP file, in an existing directory '
+                   '(default: no recording)')
+    p.add_argument('--topics', nargs='*', default=None, help='topics to record (default: all)')
+    p.add_argument('--no-sync', action='store_true', help='simulator coil_sync false (plain force input)')
+    p.add_argument('--lockstep', action='store_true',
+                   help='lockstep control: simulation time waits at every control instant until the '
+                        'controller answered capsule/control_state on coil/command (start your controller '
+                        'on the same ROS_DOMAIN_ID)')
+    p.add_argument('--control-period', type=finite, metavar='S',
+                   help='control instants every S seconds of simulation time (a whole number of ticks; '
+                        'default 0.01)')
+    p.add_argument('--domain-id', type=domain_id,
+                   help=f'ROS_DOMAIN_ID, {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]} (default: $ROS_DOMAIN_ID, else a free one)')
+    p.add_argument('--log-dir', metavar='DIR', help='write each node\'s output to DIR/<node>.log '
+                   '(default: the nodes print to this terminal)')
+    p.add_argument('--summary', action='store_true', help='print a summary of the recording at the end')
+    p.add_argument('--timeout', type=nonneg, default=0.0,
+                   help='wall-clock limit [s]; 0 = none (stops everything, exit code 3)')
+
+
+#: launch argument -> the option of ``capsule-ros run`` that sets it
+_OPTION_OF = {'amplitude': '--amplitude', 'frequency': '--frequency', 'duty_cycle': '--duty-cycle',
+              'real_time_factor': '--real-time-factor', 'publish_rate': '--publish-rate',
+              'end_time': '--duration', 'output': '--record', 'topics': '--topics',
+              'control_period': '--control-period'}
+
+
+def _default_config() -> Path:
+    from ..config import default_config_path
+    return default_config_path()
+
+
+def _overrides(args: argparse.Namespace, config: Path) -> dict[str, dict[str, Any]]:
+    """The options as node-specific overrides, every value checked before anything starts.
+
+    The launch file's mapping (:func:`capsule_ros.launch_args.node_overrides`, with each
+    argument's range check), plus ``--set``: a physical parameter is checked with the file's
+    others by :func:`capsule_ros.config.load_capsule_params` (the model's ranges and
+    cross-checks), a simulator setting by its launch argument's check, or else by the type of
+    its value in the parameters file.  The coil driver's values (file and options) are checked
+    by the driver's own rule.  Raises ParameterError or LaunchArgumentError naming the value.
+    """
+    from ..config import load_parameters_file, parse_overrides
+    from ..launch_args import ARGUMENTS, node_overrides
+    from ..model.params import FOLD_KEYS, PARAMETER_SPECS, ParameterError, show
+
+    values = {'amplitude': args.amplitude, 'frequency': args.frequency, 'duty_cycle': args.duty_cycle,
+              'real_time_factor': args.rtf, 'publish_rate': args.publish_rate,
+              'end_time': args.duration or None, 'coil_sync': False if args.no_sync else None,
+              'record': bool(args.record),
+              'output': str(Path(args.record).resolve()) if args.record else None,
+              'topics': ','.join(args.topics) if args.record and args.topics else None,
+              'lockstep': True if getattr(args, 'lockstep', False) else None,
+              'control_period': getattr(args, 'control_period', None)}
+    out = node_overrides({k: '' if v is None else str(v).lower() if isinstance(v, bool) else repr(v)
+                          if isinstance(v, float) else str(v) for k, v in values.items()})
+    physical = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
+    known = physical | SIMULATOR_SETTINGS
+    sim = out.setdefault(SIMULATOR_NODE, {})
+    in_file = load_parameters_file(config, SIMULATOR_NODE)
+    by_target = {a.target: a for a in ARGUMENTS if a.node == SIMULATOR_NODE}
+    for name, value in parse_overrides(args.set).items():
+        if name not in known:
+            raise ParameterError(f'--set {show(name)}: not a simulator parameter (known: '
+                                 f'{", ".join(sorted(known))})')
+        if name in physical:
+            sim[name] = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                         for v in value] if isinstance(value, list) else (
+                float(value) if isinstance(value, int) and not isinstance(value, bool) else value)
+            continue
+        sim[name] = _setting(name, value, in_file.get(name), by_target.get(name))
+    check_start_values(config, {k: v for k, v in sim.items() if k in physical},
+                       out.get(COIL_DRIVER_NODE, {}))
+    if 'control_period' in sim:   # a whole number of ticks, as the simulator will check
+        from ..sim.lockstep import check_period
+        check_period(sim['control_period'], float(sim.get('publish_rate', in_file.get('publish_rate', 1000.0))))
+    return out
+
+
+def _setting(name: str, value: Any, in_file: Any, arg) -> Any:
+    """A ``--set`` simulator setting: its launch argument's check, else the type of the file's value."""
+    from ..model.params import ParameterError, show
+
+    if arg is not None:
+        try:
+            parsed = arg.parse(str(value).lower() if isinstance(value, bool) else str(value))
+            return arg.check(parsed) if arg.check is not None else parsed
+        except ValueError as exc:
+            raise ParameterError(f'--set {name}={show(value)}: {str(exc).splitlines()[0]}') from None
+    kind = type(in_file) if in_file is not None else None
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is not None and type(value) is not kind:
+        what = {int: 'an integer', float: 'a number', bool: 'true or false', str: 'a string'}
+        raise ParameterError(f'--set {name}={show(value)}: must be {what.get(kind, kind.__name__)}, '
+                             f'as in the parameters file ({name}: {in_file!r})')
+    if kind is int and value < 0:
+        raise ParameterError(f'--set {name}={value}: must be >= 0')
+    return value
+
+
+def _check_topic_names(names: Sequence[str]) -> None:
+    """``--topics``: names rcl accepts, also once expanded (``a//b`` is refused as rcl would)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rclpy.validate_topic_name import validate_topic_name
+
+    for name in names:
+        for part in str(name).split(','):
+            if not part.strip():
+                continue
+            try:
+                validate_topic_name(part.strip())
+                validate_full_topic_name(expand_topic_name(part.strip(), RECORDER_NODE, '/'))
+            except (InvalidTopicNameException, ValueError) as exc:
+                why = str(exc).splitlines()[0].split(', at /')[0].replace('Invalid topic name: ', '')
+                raise ValueError(f'--topics: invalid topic name {part.strip()!r} ({why.rstrip(": ")})') from None
+
+
+def _physical_items(items: Sequence[str]) -> list[str]:
+    """The ``--set NAME=VALUE`` items of physical parameters (the analysis takes only those)."""
+    from ..model.params import FOLD_KEYS, PARAMETER_SPECS
+    physical = {s.name for s in PARAMETER_SPECS} | set(FOLD_KEYS)
+    return [item for item in items if item.partition('=')[0].strip() in physical]
+
+
+def _record_path(text: str) -> Path:
+    """The recording's path: a new file in an existing, writable directory (ValueError if not)."""
+    path = Path(text).expanduser().resolve()
+    if path.is_dir():
+        raise ValueError(f'--record {text}: is a directory; name the .mcap file')
+    if path.exists():
+        raise ValueError(f'--record {text}: exists; the recorder never overwrites a file')
+    if not path.parent.is_dir():
+        raise ValueError(f'--record {text}: the directory {path.parent} does not exist')
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        raise ValueError(f'--record {text}: the directory {path.parent} is not writable')
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the nodes; returns 0 on a clean run (2: bad options, 3: timeout, else a child's code)."""
+    from ..model.params import ParameterError
+    try:   # everything is checked before anything starts
+        config = Path(args.config).resolve() if args.config else _default_config()
+        if not config.is_file():
+            raise ParameterError(f'parameters file {config} does not exist')
+        if args.record:
+            _record_path(args.record)
+            _check_topic_names(args.topics or [])
+        overrides = _overrides(args, config)
+        domain = args.domain_id if args.domain_id is not None else domain_from_env()
+        log_dir = Path(args.log_dir) if args.log_dir else None
+        if log_dir:
+            try:
+                log_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ValueError(f'--log-dir {args.log_dir}: {exc.strerror or exc}') from None
+    except LaunchArgumentError as exc:   # name the option given, not the launch argument
+        option = _OPTION_OF.get(exc.argument)
+        text = f'{option} {exc.text}: {exc.reason}' if option else str(exc)
+        print(f'capsule-ros run: error: {text}', file=sys.stderr)
+        return 2
+    except (ParameterError, FileNotFoundError, ValueError) as exc:
+        print(f'capsule-ros run: error: {exc}', file=sys.stderr)
+        return 2
+    if domain is None:
+        domain = pick_domain_id()
+    print(f'[launcher] ROS_DOMAIN_ID={domain} (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), params {config}',
+          flush=True)
+    names = (['recorder'] if args.record else []) + ['simulator', 'coil_driver']
+    t_start = time.monotonic()
+    code = 0
+    interrupted = False
+
+    def _sigint(signum, frame):  # noqa: ARG001
+        nonlocal interrupted
+        interrupted = True
+
+    old = signal.signal(signal.SIGINT, _sigint)
+    old_term = signal.signal(signal.SIGTERM, _sigint)
+    group = NodeGroup(domain, config, overrides, log_dir)
+    if getattr(args, 'lockstep', False):
+        print(f'[launcher] lockstep: time waits at every control instant for a controller answering '
+              f'capsule/control_state on coil/command (ROS_DOMAIN_ID={domain}; e.g. fold_climber '
+              '--ros-args -p lockstep:=true)', flush=True)
+    try:
+        group.start_all(names)
+        how, proc = group.watch('simulator', timeout=args.timeout, interrupted=lambda: interrupted)
+        if how == 'died':
+            print(f'[launcher] {proc.name} exited with code {proc.returncode}', file=sys.stderr)
+            code = proc.returncode or 1
+        elif how == 'timeout':
+            print(f'[launcher] timeout after {args.timeout:g} s: stopping', file=sys.stderr)
+            code = 3
+        elif how == 'done':
+            code = proc.returncode
+            if code:
+                print(f'[launcher] simulator exited with code {code}', file=sys.stderr)
+    finally:
+        for name, rc in group.stop().items():
+            if rc not in (0, -signal.SIGINT, 130) and code == 0 and not interrupted:
+                print(f'[launcher] {name} stopped with code {rc}', file=sys.stderr)
+        signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGTERM, old_term)
+    wall = time.monotonic() - t_start
+    print(f'[launcher] done in {wall:.1f} s wall, exit code {code}', flush=True)
+    if args.summary and args.record and code == 0:
+        try:
+            print(summarize(args.record, config, _physical_items(args.set)))
+        except Exception as exc:  # noqa: BLE001 - a summary problem must say why
+            print(f'[launcher] cannot summarize {args.record}: {exc}', file=sys.stderr)
+            return 1
+    return code
+
+
+def summarize(path: str | os.PathLike, config: str | os.PathLike | None = None,
+              overrides: Sequence[str] = ()) -> str:
+    """The ``capsule-ros analyze`` report of the recording, with the messages per topic."""
+    from ..analysis.report import recording_report
+    return recording_report(path, config, overrides)
