@@ -8,14 +8,17 @@ schema text the server advertised (not by rclpy).  Everything waits on states.
 """
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import math
+import os
 import re
 import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections import defaultdict
 from typing import Any, Callable
@@ -117,6 +120,68 @@ class FoxgloveClient:
 
     def close(self) -> None:
         self._stack.close()
+
+
+class StalledClient:
+    """A raw WebSocket client (a socket, the handshake by hand) that subscribes to one topic and
+    then never reads again.  Its receive buffer is made small before it connects, so the
+    server's sends to it stall within a few kB."""
+
+    def __init__(self, url: str, topic: str, timeout: float = 30.0) -> None:
+        port = int(url.rsplit(':', 1)[1])
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        self.sock.settimeout(timeout)
+        self.sock.connect(('127.0.0.1', port))
+        self.name = '%s:%d' % self.sock.getsockname()   # as the bridge names it
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f'GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n'
+                           f'Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n'
+                           f'Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: {SUBPROTOCOL}\r\n'
+                           f'\r\n').encode())
+        self._buf = bytearray()
+        while b'\r\n\r\n' not in self._buf:
+            self._more()
+        end = self._buf.index(b'\r\n\r\n') + 4
+        head, self._buf = bytes(self._buf[:end]), self._buf[end:]
+        assert head.startswith(b'HTTP/1.1 101'), head
+        channel, deadline = None, time.monotonic() + timeout
+        while channel is None:   # serverInfo, then the advertisements
+            assert time.monotonic() < deadline, f'{topic} not advertised to the raw client'
+            opcode, payload = self._frame()
+            if opcode == 1 and json.loads(payload)['op'] == 'advertise':
+                channel = next((c['id'] for c in json.loads(payload)['channels']
+                                if c['topic'] == topic), None)
+        sub = json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': channel}]})
+        mask = os.urandom(4)
+        data = sub.encode()
+        assert len(data) < 126
+        self.sock.sendall(bytes([0x81, 0x80 | len(data)]) + mask +
+                          bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+        # from here on nothing is read
+
+    def _more(self) -> None:
+        chunk = self.sock.recv(65536)
+        assert chunk, 'the server closed the connection'
+        self._buf += chunk
+
+    def _frame(self) -> tuple[int, bytes]:
+        while True:
+            buf = self._buf
+            if len(buf) >= 10 or len(buf) >= 2 and buf[1] & 0x7F < 126:
+                length, at = buf[1] & 0x7F, 2
+                if length == 126:
+                    length, at = int.from_bytes(buf[2:4], 'big'), 4
+                elif length == 127:
+                    length, at = int.from_bytes(buf[2:10], 'big'), 10
+                if len(buf) >= at + length:
+                    opcode, payload = buf[0] & 0x0F, bytes(buf[at:at + length])
+                    del buf[:at + length]
+                    return opcode, payload
+            self._more()
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 @pytest.fixture
@@ -323,6 +388,8 @@ def _run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     (['--port', '0', '--host', 'example.com'], 'not an IP address'),
     (['--port', '0', '--topics', 'bad name'], "'bad name'"),
     (['--port', '0', '--topics', 'capsule/pose,capsule//pose'], "'capsule//pose'"),
+    (['--port', '0', '--client-buffer', '0'], '--client-buffer'),
+    (['--port', '0', '--client-buffer', 'lots'], '--client-buffer'),
 ])
 def test_bad_input_is_refused_with_one_line(args, word):
     out = _run_cli(*args)
@@ -346,7 +413,15 @@ def test_port_in_use_is_refused():
 
 
 def test_host_and_topic_checks():
+    from capsule_ros.cli import foxglove as cli
     from capsule_ros.live import BridgeError, check_host, check_topics
+    from capsule_ros.live.foxglove_bridge import DEFAULT_CLIENT_BUFFER_MB, check_client_buffer
+
+    assert cli.DEFAULT_CLIENT_BUFFER_MB == DEFAULT_CLIENT_BUFFER_MB   # the CLI's copy (no rclpy)
+    assert check_client_buffer('2.5') == 2_500_000
+    for bad in ('0', '-1', 'nan', 'inf', 'x'):
+        with pytest.raises(BridgeError, match='--client-buffer'):
+            check_client_buffer(bad)
 
     assert check_host(None) == ('127.0.0.1', False)
     assert check_host('localhost') == ('127.0.0.1', False)
@@ -360,3 +435,110 @@ def test_host_and_topic_checks():
     assert check_topics(['a/b,/c', 'd', '~/e']) == ['/a/b', '/c', '/d', f'/{NODE_NAME}/e']
     with pytest.raises(BridgeError, match='invalid topic name'):
         check_topics(['1abc'])
+
+
+def _rss(pid: int) -> int:
+    """Resident set size of a process in bytes (``VmRSS`` of /proc/<pid>/status)."""
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) * 1024
+    raise AssertionError(f'no VmRSS for {pid}')
+
+
+def test_clients_that_do_not_read_cost_bounded_memory(bridge, clients, probe):
+    """Two clients subscribe to 1 MB messages at 50 Hz and never read, one reads everything.
+
+    Bounded by message count (foxglove-sdk's backlog, 1024 per client), each stalled client
+    would hold every message (300 < 1024): 2 x 300 MB.  Bounded by bytes (--client-buffer,
+    default 8 MB), the bridge drops the oldest of theirs and its memory stays far below; the
+    reading client loses nothing."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from capsule_ros.live.foxglove_bridge import DEFAULT_CLIENT_BUFFER_MB
+
+    size, rate, count, n_stalled = 1_000_000, 50.0, 300, 2
+    limit = int(DEFAULT_CLIENT_BUFFER_MB * 1e6)
+    topic = '/foxglove_test/big'
+    pub = probe.publisher(topic, String, QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    proc, url = bridge()
+    wait_advertised(proc, topic)
+    stalled = [StalledClient(url, topic) for _ in range(n_stalled)]
+    reader = clients(url)
+    reader.pump(lambda: topic in reader.topics(), 30.0, f'{topic} advertised to the reader')
+    sub = reader.subscribe(topic)
+    probe.wait_for_subscribers(topic, 1, 30.0)
+    try:
+        # small messages until the reader has one: every sink is registered, DDS matched
+        probe.publish_until(pub, String(data='warm-up'),
+                            lambda: reader.pump(lambda: reader.frames[sub], 0.2, '', fail=False),
+                            60.0, 'a first message at the reader', every=0.2)
+        seen = len(reader.frames[sub])
+
+        def done() -> bool:
+            return len(reader.frames[sub]) - seen >= count + 1   # the run and the end marker
+
+        def read() -> None:   # the reading client, as fast as it can
+            reader.pump(lambda: done() or stop.is_set(), 240.0, '', fail=False)
+
+        peak = baseline = _rss(proc.pid)
+
+        def sample() -> None:
+            nonlocal peak
+            while not stop.wait(0.02):
+                peak = max(peak, _rss(proc.pid))
+
+        stop = threading.Event()
+        threads = [threading.Thread(target=read, daemon=True),
+                   threading.Thread(target=sample, daemon=True)]
+        for t in threads:
+            t.start()
+        filler = 'x' * (size - 8)
+        start = time.monotonic()
+        for i in range(count):   # paced at `rate` (a publisher's rate, not a synchronisation)
+            pub.publish(String(data=f'{i:08d}{filler}'))
+            pause = start + (i + 1) / rate - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+        # one small last message: when it is at the reader, all before it have been forwarded
+        probe.publish_until(pub, String(data='the end'), lambda: done() or not threads[0].is_alive(),
+                            120.0, 'every message at the reader', every=0.5)
+        peak = max(peak, _rss(proc.pid))
+        stop.set()
+        for t in threads:
+            t.join(10.0)
+            assert not t.is_alive()
+    finally:
+        for c in stalled:
+            c.close()
+
+    frames = reader.frames[sub][seen:]
+    got = [d[8:16].decode() for _, d in frames if len(d) > size]   # CDR: header, length, text
+    assert got == [f'{i:08d}' for i in range(count)], \
+        f'the reading client lost {count - len(set(got))} of {count} messages'
+    unbounded = n_stalled * count * size
+    growth = peak - baseline
+    assert growth < 0.15 * unbounded, (
+        f'bridge RSS grew by {growth / 1e6:.0f} MB (from {baseline / 1e6:.0f} MB), not far below '
+        f'the {unbounded / 1e6:.0f} MB that {n_stalled} stalled backlogs of {count} x {size / 1e6:.0f} MB '
+        f'would hold')
+    out = proc.output()
+    for c in stalled:
+        assert re.search(rf'client {re.escape(c.name)} cannot keep up: \d+ messages? ', out), out
+    assert proc.stop() == 0, out
+    out = proc.output()
+    # each stalled client was sent at most its buffer and the kernel's socket buffers
+    with open('/proc/sys/net/ipv4/tcp_wmem') as f:
+        kernel = int(f.read().split()[2])
+    sent_at_most = (limit + kernel) // size + 4
+    drops = []
+    for c in stalled:
+        dropped = [int(n) for n in re.findall(rf'client {re.escape(c.name)} gone: (\d+) messages? '
+                                              rf'dropped in all', out)]
+        assert dropped and dropped[-1] >= count - sent_at_most, out
+        drops.append(dropped[-1])
+    assert 'Traceback' not in out and 'Connection reset' not in out, out   # clean closes
+    print(f'\nbridge RSS {baseline / 1e6:.0f} MB -> peak {peak / 1e6:.0f} MB (+{growth / 1e6:.0f} MB; '
+          f'unbounded backlogs: +{unbounded / 1e6:.0f} MB); the reader got {len(got)}/{count}; '
+          f'dropped per stalled client: {drops} (at least {count - sent_at_most})')

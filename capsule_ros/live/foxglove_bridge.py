@@ -21,11 +21,18 @@ A WebSocket server of the ``foxglove-sdk`` package (subprotocol
   recorder's poll design).  The bridge publishes nothing a simulator waits for
   (no ``capsule_recorder/progress``): it can drop messages, never slow anyone.
 
-:func:`serve` is the whole lifetime: checks, server, rclpy, loop, clean exit.
+Clients connect to a :class:`ClientRelay` on the user's address, not to the SDK's
+server (which listens on 127.0.0.1, any free port, behind it): the SDK bounds what
+waits for a slow client by message *count* only (1024), the relay bounds it by
+*bytes* (``--client-buffer``, default 8 MB per client) and drops the oldest
+messages of a client that cannot keep up, counted and warned about.
+
+:func:`serve` is the whole lifetime: checks, relay, server, rclpy, loop, clean exit.
 """
 from __future__ import annotations
 
 import ipaddress
+import math
 import os
 import sys
 import threading
@@ -44,14 +51,25 @@ from ..bag.qos import qos_for_offers
 from ..dds import fastdds_profile
 from ..nodes._subscriptions import message_class, take_all
 
-__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'NODE_NAME', 'MESSAGE_ENCODING', 'BridgeError',
-           'FoxgloveBridge', 'check_host', 'check_port', 'check_topics', 'start_server', 'serve']
+__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'NODE_NAME', 'MESSAGE_ENCODING', 'DEFAULT_CLIENT_BUFFER_MB',
+           'BridgeError', 'ClientRelay', 'FoxgloveBridge', 'check_client_buffer', 'check_host',
+           'check_port', 'check_topics', 'start_server', 'serve']
 
 MESSAGE_ENCODING = 'cdr'
 #: messages of a transient-local topic kept to be sent again to a client that subscribes later
 LATCHED_CACHE = 32
 #: seconds after a client's subscription at which the latched messages are sent again
 LATCHED_RESEND_DELAY = 0.05
+#: default bytes of messages that may wait for one client (``--client-buffer``, in MB of 10^6 bytes)
+DEFAULT_CLIENT_BUFFER_MB = 8.0
+#: a slow client's "cannot keep up" warning at most this often (s), for each client
+DROP_WARNING_PERIOD = 5.0
+#: bytes the relay writes ahead into a client's socket (asyncio's buffer) before it waits
+_WRITE_AHEAD = 256 * 1024
+#: frames smaller than this are joined into one write of about this size
+_BATCH = 64 * 1024
+#: a client's close frame (masked, key 0), status 1001 "going away"
+_CLOSE_TO_SERVER = b'\x88\x82\x00\x00\x00\x00\x03\xe9'
 
 
 class BridgeError(ValueError):
@@ -160,6 +178,373 @@ def start_server(address: str, port: int, context: Any, listener: Any = None) ->
             raise BridgeError(f'port {port} on {address} is in use (another server, e.g. a '
                               f'running capsule-ros foxglove?); choose one with --port') from None
         raise BridgeError(f'cannot serve on {url_of(address, port)}: {why}') from None
+
+
+def check_client_buffer(value: Any) -> int:
+    """``--client-buffer`` (MB, 10^6 bytes, > 0) as bytes."""
+    try:
+        mb = float(str(value).strip())
+    except ValueError:
+        raise BridgeError(f'--client-buffer: not a number: {value!r}') from None
+    if not (math.isfinite(mb) and 0 < mb <= 1e6):
+        raise BridgeError(f'--client-buffer: must be > 0 and at most 1000000 (MB), got {value}')
+    return max(int(mb * 1e6), 1)
+
+
+def _mb(n: int) -> str:
+    return f'{n / 1e6:.1f} MB'
+
+
+def _n(count: int) -> str:
+    return f'{count} message' if count == 1 else f'{count} messages'
+
+
+class _Relayed:
+    """One client's connection: the client's bytes go to the SDK's server unchanged; the
+    server's go back through an outbox in which message data is bounded by bytes."""
+
+    def __init__(self, relay: 'ClientRelay', client: Any) -> None:
+        self.relay = relay
+        self.client = client                        # asyncio transport to the client
+        peer = client.get_extra_info('peername') or ('?', 0)
+        self.name = f'[{peer[0]}]:{peer[1]}' if ':' in str(peer[0]) else f'{peer[0]}:{peer[1]}'
+        self.upstream: Any = None                   # asyncio transport to the SDK's server
+        self.early = bytearray()                    # the client's bytes before that connection
+        self.cbuf = bytearray()                     # the client's last frame, if incomplete
+        self.request = True                         # the client's HTTP request not read yet
+        self.client_closed = False                  # the client sent a close frame
+        self.inbuf = bytearray()                    # the server's bytes not parsed yet
+        self.handshake = True                       # the HTTP response comes first
+        self.data: deque[tuple[int, bytes]] = deque()    # (order, message data frame)
+        self.other: deque[tuple[int, bytes]] = deque()   # (order, anything else)
+        self.data_bytes = self.other_bytes = 0
+        self.order = 0
+        self.writable = True
+        self.closed = False
+        self.dropped = self.dropped_bytes = 0
+        self.next_warning = 0.0
+
+    # -- client -> server: unchanged
+    def from_client(self, data: bytes) -> None:
+        self._follow_client(data)
+        if self.upstream is not None:
+            self.upstream.write(data)
+        else:
+            self.early += data
+            if len(self.early) > 1_000_000:   # not a WebSocket client
+                self.close()
+
+    def _follow_client(self, data: bytes) -> None:
+        """Where the client's frames end and whether it sent a close frame (the relay, when it
+        ends a connection, then closes it towards the server as a client would)."""
+        if self.client_closed:
+            return
+        buf = self.cbuf
+        buf += data
+        if self.request:   # the HTTP request first
+            end = buf.find(b'\r\n\r\n')
+            if end < 0:
+                return
+            del buf[:end + 4]
+            self.request = False
+        while len(buf) >= 2:
+            length, head = buf[1] & 0x7F, 2
+            if length == 126:
+                if len(buf) < 4:
+                    break
+                length, head = int.from_bytes(buf[2:4], 'big'), 4
+            elif length == 127:
+                if len(buf) < 10:
+                    break
+                length, head = int.from_bytes(buf[2:10], 'big'), 10
+            if buf[1] & 0x80:
+                head += 4
+            if len(buf) < head + length:
+                break
+            if buf[0] & 0x0F == 0x8:
+                self.client_closed = True
+                buf.clear()
+                return
+            del buf[:head + length]
+
+    def connected(self, upstream: Any) -> None:
+        self.upstream = upstream
+        if self.early:
+            upstream.write(bytes(self.early))
+            self.early.clear()
+
+    # -- server -> client: frames, message data bounded by bytes
+    def from_server(self, data: bytes) -> None:
+        buf = self.inbuf
+        buf += data
+        if self.handshake:
+            end = buf.find(b'\r\n\r\n')
+            if end < 0:
+                return
+            self._queue(bytes(buf[:end + 4]), False)
+            del buf[:end + 4]
+            self.handshake = False
+        view, pos, n = memoryview(buf), 0, len(buf)
+        try:
+            while n - pos >= 2:
+                b0, b1 = buf[pos], buf[pos + 1]
+                length, head = b1 & 0x7F, 2
+                if length == 126:
+                    if n - pos < 4:
+                        break
+                    length, head = int.from_bytes(view[pos + 2:pos + 4], 'big'), 4
+                elif length == 127:
+                    if n - pos < 10:
+                        break
+                    length, head = int.from_bytes(view[pos + 2:pos + 10], 'big'), 10
+                if b1 & 0x80:
+                    head += 4   # masked (never from a server; skipped all the same)
+                end = pos + head + length
+                if end > n:
+                    break
+                # a complete binary frame whose payload starts with opcode 1 (Message Data)
+                droppable = (b0 & 0x8F) == 0x82 and not b1 & 0x80 and length > 0 and \
+                    buf[pos + head] == 0x01
+                self._queue(bytes(view[pos:end]), droppable)
+                pos = end
+        finally:
+            view.release()
+        if pos:
+            del buf[:pos]
+        self.flush()
+
+    def _queue(self, frame: bytes, droppable: bool) -> None:
+        if self.closed:
+            return
+        self.order += 1
+        size = len(frame)
+        if not droppable:
+            self.other.append((self.order, frame))
+            self.other_bytes += size
+            if self.other_bytes > max(self.relay.limit, 16_000_000):
+                self.relay.warn(f'client {self.name} reads nothing: disconnected ('
+                                f'{_mb(self.other_bytes)} of control messages waiting)')
+                self.close()
+            return
+        limit, data = self.relay.limit, self.data
+        dropped = 0
+        while data and self.data_bytes + size > limit:   # the oldest first (a newer state replaces it)
+            old = len(data.popleft()[1])
+            self.data_bytes -= old
+            self.dropped_bytes += old
+            dropped += 1
+        data.append((self.order, frame))
+        self.data_bytes += size
+        if dropped:
+            self.dropped += dropped
+            self.relay.dropped += dropped
+            now = time.monotonic()
+            if now >= self.next_warning:   # throttled, per client
+                self.next_warning = now + DROP_WARNING_PERIOD
+                self.relay.warn(f'client {self.name} cannot keep up: {_n(self.dropped)} '
+                                f'({_mb(self.dropped_bytes)}) dropped so far, the oldest first (at '
+                                f'most {_mb(limit)} of messages wait for a client: --client-buffer)')
+
+    def flush(self, everything: bool = False) -> None:
+        """Write what waits, in order, until the transport has :data:`_WRITE_AHEAD` bytes to send
+        (small frames joined: one system call for many)."""
+        data, other, write = self.data, self.other, self.client.write
+        batch: list[bytes] = []
+        size = 0
+        while (self.writable or everything) and not self.closed and (data or other):
+            if other and (not data or other[0][0] < data[0][0]):
+                frame = other.popleft()[1]
+                self.other_bytes -= len(frame)
+            else:
+                frame = data.popleft()[1]
+                self.data_bytes -= len(frame)
+            if len(frame) >= _BATCH:
+                if batch:
+                    write(b''.join(batch))
+                    batch, size = [], 0
+                write(frame)   # pause_writing() ends the loop once _WRITE_AHEAD bytes wait
+                continue
+            batch.append(frame)
+            size += len(frame)
+            if size >= _BATCH:
+                write(b''.join(batch))
+                batch, size = [], 0
+        if batch and not self.closed:
+            write(b''.join(batch))
+
+    def close(self, graceful: bool = False, goodbye: bool = False) -> None:
+        """End both connections.  ``graceful``: what waits is written first (the server
+        closed: its last status and close frame reach the client); ``goodbye``: a close
+        frame is sent (the bridge stops).  Otherwise the client's connection is aborted."""
+        if self.closed:
+            return
+        if graceful or goodbye:
+            self.flush(everything=True)   # into the transport's buffer, written while the loop runs
+        self.closed = True
+        self.data.clear()
+        self.other.clear()
+        self.relay.connections.discard(self)
+        if goodbye and not self.handshake:
+            self.client.write(b'\x88\x02\x03\xe9')   # close, 1001 going away
+        if graceful or goodbye:
+            self.client.close()
+        else:
+            self.client.abort()
+        upstream = self.upstream
+        if upstream is not None:
+            if not (self.client_closed or self.request or self.cbuf or upstream.is_closing()):
+                upstream.write(_CLOSE_TO_SERVER)   # no "connection reset" error from the SDK
+            upstream.close()
+        if self.dropped:
+            self.relay.warn(f'client {self.name} gone: {_n(self.dropped)} dropped in all '
+                            f'({_mb(self.dropped_bytes)})')
+
+
+class _ClientSide:
+    """asyncio protocol of a client's connection."""
+
+    def __init__(self, relay: 'ClientRelay') -> None:
+        self.relay = relay
+        self.conn: _Relayed | None = None
+
+    def connection_made(self, transport: Any) -> None:
+        transport.set_write_buffer_limits(high=_WRITE_AHEAD, low=_WRITE_AHEAD // 4)
+        self.conn = conn = _Relayed(self.relay, transport)
+        self.relay.connections.add(conn)
+        self.relay.loop.create_task(self.relay.connect_upstream(conn))
+
+    def data_received(self, data: bytes) -> None:
+        self.conn.from_client(data)
+
+    def eof_received(self) -> bool:
+        return False
+
+    def pause_writing(self) -> None:
+        self.conn.writable = False
+
+    def resume_writing(self) -> None:
+        self.conn.writable = True
+        self.conn.flush()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.conn.close()
+
+
+class _ServerSide:
+    """asyncio protocol of the relay's connection to the SDK's server, for one client."""
+
+    def __init__(self, conn: _Relayed) -> None:
+        self.conn = conn
+
+    def connection_made(self, transport: Any) -> None:
+        pass
+
+    def data_received(self, data: bytes) -> None:
+        self.conn.from_server(data)
+
+    def eof_received(self) -> bool:
+        return False
+
+    def pause_writing(self) -> None:    # the server does not read: nor do we, from the client
+        self.conn.client.pause_reading()
+
+    def resume_writing(self) -> None:
+        if not self.conn.closed:
+            self.conn.client.resume_reading()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.conn.close(graceful=True)
+
+
+class ClientRelay:
+    """The address users connect to; every connection is relayed to the SDK's server on loopback.
+
+    foxglove-sdk 0.30 bounds what waits for a client by message count only (its
+    ``message_backlog_size``, 1024): a client that does not read kept 1024 messages of
+    a 1 MB topic, 1 GB, in the bridge.  Its server is one sink for all clients, so
+    the bridge cannot log to one client and not another; in front of it, the relay
+    reads each client's connection from the server at once and keeps what the client
+    has not taken yet in an outbox bounded by bytes: message data beyond ``limit``
+    bytes is dropped, the oldest first (the client gets the newest state, as keep-last
+    ROS subscriptions do), counted per client, with a warning at most every
+    :data:`DROP_WARNING_PERIOD` s.  Control messages (server info, advertisements,
+    status) are never dropped; a client that lets ``max(limit, 16 MB)`` of them pile up
+    is disconnected (the SDK does so too).  Another client's outbox is its own: a fast
+    client loses nothing because of a slow one.  A single message larger than
+    ``limit`` is still sent, alone.
+
+    One asyncio loop in a thread of its own serves all clients.
+    """
+
+    def __init__(self, address: str, port: int, limit: int,
+                 warn: Callable[[str], None] | None = None) -> None:
+        import errno
+        import socket
+
+        self.limit = int(limit)
+        self.warn = warn or (lambda text: print(f'[{NODE_NAME}] {text}', file=sys.stderr,
+                                                flush=True))
+        self.connections: set[_Relayed] = set()
+        self.dropped = 0
+        self.loop: Any = None
+        self._thread: threading.Thread | None = None
+        self._server: Any = None
+        self._upstream = 0
+        family = socket.AF_INET6 if ':' in address else socket.AF_INET
+        try:
+            self._sock = socket.create_server(   # '::' also IPv4, as the SDK's own socket was
+                (address, port), family=family, backlog=64,
+                dualstack_ipv6=address == '::' and socket.has_dualstack_ipv6())
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise BridgeError(f'port {port} on {address} is in use (another server, e.g. a '
+                                  f'running capsule-ros foxglove?); choose one with --port') from None
+            raise BridgeError(f'cannot serve on {url_of(address, port)}: '
+                              f'{exc.strerror or exc}') from None
+        self.port = self._sock.getsockname()[1]
+
+    def start(self, upstream_port: int) -> None:
+        """Accept clients (relayed to 127.0.0.1:``upstream_port``) from a thread of its own."""
+        import asyncio
+
+        self._upstream = int(upstream_port)
+        self.loop = loop = asyncio.new_event_loop()
+        self._server = loop.run_until_complete(
+            loop.create_server(lambda: _ClientSide(self), sock=self._sock))
+        self._thread = threading.Thread(target=loop.run_forever, name='foxglove-relay',
+                                        daemon=True)
+        self._thread.start()
+
+    async def connect_upstream(self, conn: _Relayed) -> None:
+        try:
+            transport, _ = await self.loop.create_connection(lambda: _ServerSide(conn),
+                                                             '127.0.0.1', self._upstream)
+        except OSError as exc:
+            self.warn(f'client {conn.name}: cannot reach the server: {exc}')
+            conn.close()
+            return
+        if conn.closed:
+            transport.close()
+        else:
+            conn.connected(transport)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Close every connection and the listening socket; the thread ends."""
+        if self.loop is None:
+            self._sock.close()
+            return
+
+        def shut() -> None:
+            self._server.close()
+            for conn in list(self.connections):
+                conn.close(goodbye=True)
+            self.loop.call_later(0.05, self.loop.stop)   # the transports close on the next turns
+
+        if self._thread.is_alive():
+            self.loop.call_soon_threadsafe(shut)
+            self._thread.join(timeout)
+        if not self._thread.is_alive():
+            self.loop.close()
 
 
 # --------------------------------------------------------------------------- the node
@@ -416,18 +801,21 @@ class FoxgloveBridge(Node):
 # --------------------------------------------------------------------------- lifetime
 def serve(host: str | None = None, port: Any = DEFAULT_PORT, topics: Iterable[str] = (), *,
           explicit_host: bool = False, announce: Callable[[str], None] | None = None,
-          **options: Any) -> int:
+          client_buffer_mb: Any = DEFAULT_CLIENT_BUFFER_MB, **options: Any) -> int:
     """Serve the live graph until Ctrl-C/SIGTERM; returns the exit code (0).
 
-    Raises :class:`BridgeError` before anything starts when the host, port or a
-    topic name is refused or the port cannot be bound.  ``options`` go to
-    :class:`FoxgloveBridge` (queue_depth, poll_period, discovery_period, ...).
+    Raises :class:`BridgeError` before anything starts when the host, port, client
+    buffer or a topic name is refused or the port cannot be bound.  Clients connect to
+    a :class:`ClientRelay` on ``host:port`` (at most ``client_buffer_mb`` MB of messages
+    wait for each one); the SDK's server listens on 127.0.0.1, any free port, behind it.
+    ``options`` go to :class:`FoxgloveBridge` (queue_depth, poll_period, discovery_period, ...).
     """
     from capsule_ros.nodes._common import prepare_environment
 
     port = check_port(port)
     address, network = check_host(host, explicit_host)
     names = check_topics(topics)
+    limit = check_client_buffer(client_buffer_mb)
     prepare_environment()
     say = announce or (lambda line: print(line, flush=True))
 
@@ -435,11 +823,25 @@ def serve(host: str | None = None, port: Any = DEFAULT_PORT, topics: Iterable[st
 
     fx_context = foxglove.Context()
     events = _SinkEvents()
-    server = start_server(address, port, fx_context, events)
     bridge = None
+
+    def warn(text: str) -> None:   # from the relay's thread; the node's logger while it runs
+        node = bridge
+        if node is not None and node.context.ok():
+            node.get_logger().warning(text)
+        else:
+            print(f'[{NODE_NAME}] warning: {text}', file=sys.stderr, flush=True)
+
+    relay = ClientRelay(address, port, limit, warn)
+    try:
+        server = start_server(DEFAULT_HOST, 0, fx_context, events)
+    except BaseException:
+        relay.stop()
+        raise
     try:
         import rclpy
 
+        relay.start(server.port)
         rclpy.init(args=[])
         try:
             with fastdds_profile():
@@ -449,22 +851,25 @@ def serve(host: str | None = None, port: Any = DEFAULT_PORT, topics: Iterable[st
                       f'reachable from the network (no authentication)', file=sys.stderr,
                       flush=True)
             say(f'capsule-ros foxglove: serving the ROS graph (ROS_DOMAIN_ID '
-                f'{os.environ.get("ROS_DOMAIN_ID") or 0}) on {url_of(address, server.port)}; in the '
+                f'{os.environ.get("ROS_DOMAIN_ID") or 0}) on {url_of(address, relay.port)}; in the '
                 f'Foxglove app: Open connection > Foxglove WebSocket; Ctrl-C stops')
             bridge.spin()
         except KeyboardInterrupt:
             pass
         finally:
+            relay.stop()   # first: its last warnings still reach the node's logger
             if bridge is not None:
                 forwarded, count = bridge.forwarded, len(bridge.advertised)
                 bridge.close()
                 bridge.destroy_node()
                 print(f'[{NODE_NAME}] forwarded {forwarded} messages; {count} topics were '
-                      f'advertised at the end', file=sys.stderr, flush=True)
+                      f'advertised at the end; {relay.dropped} messages dropped for clients that '
+                      f'could not keep up', file=sys.stderr, flush=True)
             if rclpy.ok():
                 rclpy.shutdown()
     except KeyboardInterrupt:
         pass
     finally:
+        relay.stop()
         server.stop()
     return 0
