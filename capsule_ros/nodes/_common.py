@@ -258,6 +258,8 @@ def run_node(factory: Callable[[], 'object'], args: Sequence[str] | None = None,
                 rclpy.init(args=argv)
         except RCLError as exc:   # a params file rcl cannot read, a bad -p: one line, no traceback
             print(f'[capsule_ros] {_ros_args_error(exc, argv)}', file=sys.stderr, flush=True)
+            signals.stopping = True
+            profile.close()
             return 2
         held.replay()
         executor = executor_factory() if executor_factory else SingleThreadedExecutor()
