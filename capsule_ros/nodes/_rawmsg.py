@@ -17,7 +17,7 @@ from typing import Any, Sequence
 
 from rclpy.serialization import deserialize_message, serialize_message
 
-__all__ = ['RawTemplate', 'clock_ns']
+__all__ = ['RawTemplate', 'clock_ns', 'wrench_stamp_force_x']
 
 _CLOCK_LE = struct.Struct('<iI')
 _CLOCK_BE = struct.Struct('>iI')
@@ -27,6 +27,30 @@ def clock_ns(data: bytes) -> int:
     """Nanoseconds of a CDR-serialized rosgraph_msgs/Clock (either byte order)."""
     sec, nsec = (_CLOCK_LE if data[1] & 1 else _CLOCK_BE).unpack_from(data, 4)
     return sec * 1_000_000_000 + nsec
+
+
+_U32 = {True: struct.Struct('<I'), False: struct.Struct('>I')}
+_F64 = {True: struct.Struct('<d'), False: struct.Struct('>d')}
+
+
+def wrench_stamp_force_x(data: bytes) -> tuple[int, int, float]:
+    """(header.stamp.sec, header.stamp.nanosec, wrench.force.x) of a CDR-serialized
+    geometry_msgs/WrenchStamped, read in place (no message object: a flood of them costs little).
+
+    Layout after the 4-byte encapsulation header: int32 sec, uint32 nanosec, the frame_id string
+    (uint32 length with its NUL, the bytes), padding to 8 (CDR aligns to the start of the data),
+    then force x, y, z and torque x, y, z as float64.  ValueError if ``data`` is too short.
+    """
+    le = bool(data[1] & 1)
+    sec, nsec = (_CLOCK_LE if le else _CLOCK_BE).unpack_from(data, 4)
+    (n,) = _U32[le].unpack_from(data, 12)
+    rel = 12 + n            # offset in the data, after the string
+    rel = (rel + 7) & ~7    # float64 alignment
+    try:
+        (fx,) = _F64[le].unpack_from(data, 4 + rel)
+    except struct.error:
+        raise ValueError(f'a WrenchStamped of {len(data)} bytes is too short') from None
+    return sec, nsec, fx
 
 
 def _resolve(msg: Any, path: str) -> tuple[Any, str]:

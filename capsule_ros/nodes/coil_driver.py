@@ -57,6 +57,10 @@ __all__ = ['WaveSchedule', 'CoilDriver', 'main', 'MAX_FREQUENCY']
 
 #: wall seconds at sim time 0 after which the wave is sent again from 0 (see _pump)
 ZERO_RESEND = 0.5
+#: keep-last depth of the coil/force publisher (see __init__)
+EDGE_DEPTH = 10_000
+#: wall seconds without a new /clock after which the messages ahead are sent again (see _resend_if_stuck)
+STUCK_RESEND = 0.25
 #: why the driver runs on simulation time only
 SIM_TIME_ONLY = ('use_sim_time must be true: the edges of the wave are stamped in simulation time '
                  '(/clock), which the simulator\'s handshake (coil_sync) reads')
@@ -110,8 +114,12 @@ class CoilDriver(Node):
         self.schedule = WaveSchedule(Wave(amp, freq, duty, on), round(hold * NS))
         self.add_post_set_parameters_callback(self._applied)
         warn_unknown_overrides(self)
-        # deeper than the default 10: a recorder that falls behind by a window still gets every edge
-        self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, 100)
+        # keep-last depth of the edges: a reliable writer drops its oldest sample when the history
+        # is full of samples a reader has not acknowledged yet.  The simulator's subscription keeps
+        # all, but a rogue publisher's flood can keep it full for a while, and a recorder may fall
+        # behind by a window: a dropped edge changes the force silently.  10,000 edges are minutes
+        # of a flood, a few hundred kB.
+        self.pub = self.create_publisher(WrenchStamped, COIL_FORCE, EDGE_DEPTH)
         self.msg = WrenchStamped()
         self.msg.header.frame_id = 'capsule'
         for name, topic in (('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY),
@@ -133,6 +141,7 @@ class CoilDriver(Node):
         self._first_clock = self.create_subscription(
             ClockMsg, CLOCK, self._on_first_clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._at_zero_since: float | None = None
+        self._stuck_since: float | None = None
         self.sent = 0
         self.timer = self.create_timer(0.001, self._pump, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -316,6 +325,7 @@ class CoilDriver(Node):
             self.matched = False
         elif self.last_now is not None and now > self.last_now:
             self.tick_ns = now - self.last_now   # the simulator's tick period, or more (clocks skipped)
+        self._resend_if_stuck(now)
         if now == 0 and self.matched:
             # a simulator reset to t = 0 waits for an edge stamped 0; after back-to-back resets the
             # clock never went back (0 -> 0), so re-send from 0 while time stays there
@@ -340,14 +350,32 @@ class CoilDriver(Node):
             self._check_controller(now)
         self._publish_edges(now)
 
+    def _resend_if_stuck(self, now: int) -> None:
+        """Simulation time has not moved for :data:`STUCK_RESEND` wall seconds: send the messages
+        ahead of it again.  A message lost on its way (pushed out of the simulator's keep-last queue
+        by a rogue publisher's flood) would otherwise hold the handshake for ever; the simulator
+        takes a repeat of an edge it has as no news.  Paused or waiting for a controller, the
+        repeats cost a few messages a second."""
+        wall = time.monotonic()
+        if now != self.last_now or self._stuck_since is None:
+            self._stuck_since = wall
+            return
+        if self.matched and wall - self._stuck_since > STUCK_RESEND:
+            self._stuck_since = wall
+            for t_ns, value in self.schedule.ahead():
+                self._publish(t_ns, value)
+
+    def _publish(self, t_ns: int, value: float) -> None:
+        ns_to_time(t_ns, self.msg.header.stamp)
+        self.msg.wrench.force.x = value
+        self.pub.publish(self.msg)
+        self.sent += 1
+
     def _publish_edges(self, now: int) -> None:
         limit = self.gate.pending_ns if self.gate is not None else None
         for t_ns, value in self.schedule.extend(now, round(self.lookahead * NS), self.max_ahead, self.tick_ns,
                                                 limit_ns=limit):
-            ns_to_time(t_ns, self.msg.header.stamp)
-            self.msg.wrench.force.x = value
-            self.pub.publish(self.msg)
-            self.sent += 1
+            self._publish(t_ns, value)
 
     def spin_with(self, executor: Any) -> None:
         """Spin with a pause between callbacks (at most ~500/s).

@@ -55,7 +55,7 @@ from ..sim.lockstep import DEFAULT_PERIOD, PERIOD_RANGE, check_period, period_ns
 from ..sim.pacing import POLICIES, WAIT  # noqa: E402
 from ..sim.run_settings import MAX_RATE, MIN_RATE, MIN_RTF, RANGES  # noqa: E402
 from ..sim.runner import Settings, SimRunner  # noqa: E402
-from ._rawmsg import RawTemplate, clock_ns  # noqa: E402
+from ._rawmsg import RawTemplate, clock_ns, wrench_stamp_force_x  # noqa: E402
 from .markers import MarkerPublisher  # noqa: E402
 
 _T_IMPORTS = process_age()
@@ -71,6 +71,11 @@ RECORDER_GRACE = 5.0
 #: defaults of the back-pressure window and the publishers' history (ticks); see docs/nodes.md
 DEFAULT_LEAD = 250
 DEFAULT_DEPTH = 1000
+#: keep-last depth of the coil/force subscription: a flood of a rogue publisher's messages must
+#: not push the coil driver's edges out before they are taken (they are re-sent too, see the driver)
+FORCE_DEPTH = 1000
+#: messages taken in a loop after each coil/force callback (see _on_force)
+FORCE_DRAIN = 10_000
 _I_GAMMA = STATE_NAMES.index('gamma')
 _I_FX = STATE_NAMES.index('F_x')
 _I_FY = STATE_NAMES.index('F_y')
@@ -302,7 +307,9 @@ class Simulator(Node):
         self.pub_control = self.create_publisher(JointState, contract.CONTROL_STATE, q)
         self.pub_events = self.create_publisher(DiagnosticArray, contract.IMPACTS, q)
         # deeper than the driver's edges ahead (max_ahead), so none is lost while the executor is busy
-        self.create_subscription(WrenchStamped, contract.COIL_FORCE, self._on_force, 100, callback_group=subs)
+        # or a rogue publisher floods the topic; raw: a message is read in place, not converted
+        self._force_sub = self.create_subscription(WrenchStamped, contract.COIL_FORCE, self._on_force, _force_qos(),
+                                                   raw=True, callback_group=subs)
         # progress: only the latest report matters (depth 1); the loop thread takes it itself
         self._progress_node = side_node(self, 'progress')
         self._progress_sub = self._progress_node.create_subscription(
@@ -338,16 +345,37 @@ class Simulator(Node):
         if n is not None:
             self.get_logger().warning(f'coil/force: refused {why} ({n} of this kind so far)')
 
-    def _on_force(self, msg: WrenchStamped) -> None:
-        st = msg.header.stamp
-        if st.sec < 0 or st.nanosec >= NS:   # a malformed time, not a time far ahead
-            self._refuse_force('stamp', f'header.stamp sec = {st.sec}, nanosec = {st.nanosec}: not a time '
+    def _on_force(self, data: bytes) -> None:
+        """coil/force: this message, then everything else queued, taken in a loop (the executor's
+        round trip per message is what limits an rclpy subscriber: a flood behind the coil
+        driver's edges would delay each of them by the whole backlog)."""
+        self._force(data)
+        try:
+            with self._force_sub.handle:
+                take = self._force_sub.handle.take_message
+                for _ in range(FORCE_DRAIN):
+                    got = take(WrenchStamped, True)
+                    if got is None:
+                        break
+                    self._force(got[0])
+        except Exception:  # noqa: BLE001 - the subscription is being destroyed (shutdown)
+            pass
+
+    def _force(self, data: bytes) -> None:
+        """One coil/force message (serialized): refused cheaply when it is bad, else to the runner."""
+        try:
+            sec, nsec, fx = wrench_stamp_force_x(data)
+        except (ValueError, IndexError):
+            self._refuse_force('form', f'a message of {len(data)} bytes: not a WrenchStamped')
+            return
+        if sec < 0 or nsec >= NS:   # a malformed time, not a time far ahead
+            self._refuse_force('stamp', f'header.stamp sec = {sec}, nanosec = {nsec}: not a time '
                                '(sec >= 0 and nanosec < 1e9)')
             return
-        value = finite_float(msg.wrench.force.x)
-        stamp = stamp_ns(st)
-        if value is None or abs(value) > 1e3:
-            self._refuse_force('value', f'force.x = {msg.wrench.force.x!r} N (stamp {stamp * 1e-9:.9f} s): must be '
+        stamp = sec * NS + nsec
+        value = fx if fx == fx and abs(fx) <= 1e3 else None   # NaN, inf and |F_e| > 1000 N refused
+        if value is None:
+            self._refuse_force('value', f'force.x = {fx!r} N (stamp {stamp * 1e-9:.9f} s): must be '
                                'finite, |F_e| <= 1000 N')
             return
         status = self.runner.receive_force(stamp, value)
@@ -533,6 +561,16 @@ class Simulator(Node):
             pass
         for line in runner.summary() if runner is not None else ():
             print(f'[{NODE_NAME}] {line}', file=sys.stderr, flush=True)
+
+
+def _force_qos() -> QoSProfile:
+    """coil/force: reliable, keep all.  A keep-last reader drops the oldest sample when a flood
+    fills it, and a dropped edge of the coil driver changes the force silently (a lost falling
+    edge holds P_d for a period: x_c = 5.5 m under a 2 kHz flood of NaN); with keep all DDS holds
+    a reliable writer's samples until this reader has taken them.  The QoS matches every
+    publisher (history does not take part in matching)."""
+    from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, depth=FORCE_DEPTH)
 
 
 def _period_problem(control_period: float, rate: float) -> str | None:

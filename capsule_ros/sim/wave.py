@@ -71,7 +71,7 @@ class WaveSchedule:
         self.n = 0                 # period (or hold) index since origin
         self.falling = False       # next edge is the fall inside period n
         self.next_ns = int(t_ns)   # stamp of the next message
-        self.published: list[int] = []
+        self.published: list[tuple[int, float]] = []   # (stamp, F_e) sent and not yet passed
         self.last_ns = int(t_ns) - 1   # stamp of the latest message (edge or hold) emitted
         self.value = 0.0               # F_e of the latest message emitted
 
@@ -88,7 +88,7 @@ class WaveSchedule:
             return False
         self.wave, self.pending = wave, None
         self.origin_ns, self.n, self.falling, self.next_ns = int(t_ns), 0, False, int(t_ns)
-        self.published = [s for s in self.published if s < t_ns]
+        self.published = [m for m in self.published if m[0] < t_ns]
         self.last_ns = int(t_ns) - 1
         return True
 
@@ -120,15 +120,21 @@ class WaveSchedule:
             self.falling = False
             self.n += 1
             self.next_ns = self._period_start(self.n)
-        self.published.append(t)
+        self.published.append((t, value))
         self.last_ns, self.value = t, value
         return t, value
 
     def _hold(self, t_ns: int) -> tuple[int, float]:
         """A message at ``t_ns`` repeating the value in force (the lockstep limit, between edges)."""
-        self.published.append(t_ns)
+        self.published.append((t_ns, self.value))
         self.last_ns = t_ns
         return t_ns, self.value
+
+    def ahead(self) -> list[tuple[int, float]]:
+        """The messages sent and not yet passed (as of the last :meth:`extend`): what to send again
+        when the simulation seems stuck (a message of ours may have been pushed out of the
+        simulator's queue by a flood; it takes a repeat of a known edge as no news)."""
+        return list(self.published)
 
     def extend(self, now_ns: int, lookahead_ns: int, max_ahead: int, tick_ns: int = 1,
                limit_ns: int | None = None) -> list[tuple[int, float]]:
@@ -143,7 +149,7 @@ class WaveSchedule:
         and a message stamped exactly ``limit_ns`` is (a hold repeating the value in force when
         no edge falls there), so the simulator integrates up to the instant and no further.
         """
-        self.published = [s for s in self.published if s > now_ns]
+        self.published = [m for m in self.published if m[0] > now_ns]
         if now_ns > self.next_ns:  # fell behind (late start, no handshake)
             self.restart(now_ns)
         until = now_ns + lookahead_ns if limit_ns is None else min(now_ns + lookahead_ns, limit_ns)
