@@ -131,9 +131,10 @@ def _overrides(args: argparse.Namespace, config: Path) -> dict[str, dict[str, An
         sim[name] = _setting(name, value, in_file.get(name), by_target.get(name))
     check_start_values(config, {k: v for k, v in sim.items() if k in physical},
                        out.get(COIL_DRIVER_NODE, {}))
-    if 'control_period' in sim:   # a whole number of ticks, as the simulator will check
-        from ..sim.lockstep import check_period
-        check_period(sim['control_period'], float(sim.get('publish_rate', in_file.get('publish_rate', 1000.0))))
+    if sim.get('lockstep', in_file.get('lockstep')):   # instants must be ticks, as the simulator will check
+        from ..sim.lockstep import DEFAULT_PERIOD, check_period
+        check_period(float(sim.get('control_period', in_file.get('control_period', DEFAULT_PERIOD))),
+                     float(sim.get('publish_rate', in_file.get('publish_rate', 1000.0))))
     return out
 
 

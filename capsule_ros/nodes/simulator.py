@@ -178,15 +178,16 @@ class Simulator(Node):
                                      'hold at time zero until a recorder is up and subscribed')
         self.end_time = declare(self, 'end_time', 0.0, 'stop and exit at this sim time [s] (0: run forever)',
                                 **_bounds('end_time'))
-        self.control_period = declare(
-            self, 'control_period', DEFAULT_PERIOD,
-            'control instants t_k = k * control_period [s of sim time]: capsule/control_state is published '
-            'there (a whole number of ticks)', lo=PERIOD_RANGE[0], hi=PERIOD_RANGE[1], read_only=True,
-            check=lambda v: _period_problem(v, self._rate))
         self.lockstep = declare(self, 'lockstep', False,
                                 'lockstep control: a controller answers each capsule/control_state on '
                                 'coil/command and time waits for it (set the coil driver\'s lockstep too)',
                                 read_only=True)
+        self.control_period = declare(
+            self, 'control_period', DEFAULT_PERIOD,
+            'control instants t_k = k * control_period [s of sim time]: capsule/control_state is published '
+            'there (in lockstep a whole number of ticks; without, at the instants that are ticks)',
+            lo=PERIOD_RANGE[0], hi=PERIOD_RANGE[1], read_only=True,
+            check=lambda v: _period_problem(v, self._rate) if self.lockstep else None)
         self.rt_priority = declare(self, 'realtime_priority', 0,
                                    'SCHED_FIFO priority of the loop thread while real_time_factor > 0 '
                                    '(needs CAP_SYS_NICE; 0: normal scheduling)', lo=0, hi=99, integer=True)
@@ -214,9 +215,10 @@ class Simulator(Node):
                     if v is None or not MIN_RATE <= v <= MAX_RATE:
                         raise ParameterError(f'publish_rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, '
                                              f'got {p.value!r}')
-                    period = getattr(self, 'control_period', None)
-                    if period is not None and (problem := _period_problem(period, v)):
-                        raise ParameterError(problem)
+                    period = getattr(self, 'control_period', None)   # in lockstep time waits at the
+                    if period is not None and getattr(self, 'lockstep', False) and \
+                            (problem := _period_problem(period, v)):  # instants: each must be a tick
+                        raise ParameterError(f'{problem} (lockstep)')
                 elif p.name == 'real_time_factor' and finite_float(p.value) is not None \
                         and 0.0 < p.value < MIN_RTF:
                     raise ParameterError(f'real_time_factor must be 0 (as fast as possible) or >= {MIN_RTF:g}, '
