@@ -264,3 +264,15 @@ def test_fresh_domains_skip_one_in_use_and_stay_out_of_the_ephemeral_ports(monke
         held.bind(('127.0.0.1', 7400 + 250 * 20 + 10))   # participant 0 of domain 20
         assert {processes.fresh_domain_id() for _ in range(6)} == {21}
         assert processes.pick_domain_id(20, 21) == 21
+
+
+def test_helper_nodes_take_the_users_topic_remaps_but_not_the_node_name():
+    """Issue P: helper nodes ignored -r (use_global_arguments false); a node-name rule must not
+    reach them (they would be named like their owner)."""
+    from capsule_ros.nodes._common import remap_rules
+    argv = ['prog', '--ros-args', '-r', 'capsule_recorder/progress:=/rec1/progress', '-r', '__node:=sim2',
+            '--remap', '__ns:=/robot1', '-r', 'capsule_simulator:coil/force:=/x/force',
+            '-r', 'other_node:coil/force:=/y', '-p', 'a:=1', '--', '-r', 'not:=ros']
+    assert remap_rules(argv, 'capsule_simulator') == ['capsule_recorder/progress:=/rec1/progress',
+                                                       'coil/force:=/x/force']
+    assert remap_rules(['prog'], 'x') == []

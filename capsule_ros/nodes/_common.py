@@ -334,10 +334,40 @@ def side_node(node: Any, suffix: str) -> Any:
     Its subscriptions are taken by a thread of the owner (``handle.take_message``),
     so nothing wakes up an executor per message: rclpy's executor costs far more
     per wake-up than a take costs per message (benchmarks/RESULTS-recorder.md).
+
+    Its name is hidden (``_<owner>_<suffix>``: ``ros2 node list`` and ``ros2 param list`` leave
+    it out; it has no parameter services), and the user's topic remappings apply to it as to the
+    owner (``-r capsule_recorder/progress:=/rec1/progress``), but not the node-name rules, which
+    would give it its owner's name.
     """
     from rclpy.node import Node
-    return Node(f'{node.get_name()}_{suffix}', namespace=node.get_namespace(), context=node.context,
+    rules = remap_rules(sys.argv, node.get_name())
+    return Node(f'_{node.get_name()}_{suffix}', namespace=node.get_namespace(), context=node.context,
+                cli_args=['--ros-args', *(a for r in rules for a in ('-r', r))] if rules else None,
                 use_global_arguments=False, enable_rosout=False, start_parameter_services=False)
+
+
+def remap_rules(argv: Sequence[str], owner: str) -> list[str]:
+    """The topic and service remapping rules of a command line's ``--ros-args`` that apply to the
+    node named ``owner``: global ones, and ``owner:``-prefixed ones without their prefix; node-name
+    and namespace rules (``__node``, ``__ns``, ``__name``) left out."""
+    rules, ros, i = [], False, 0
+    argv = list(argv)
+    while i < len(argv):
+        a = argv[i]
+        if a == '--ros-args':
+            ros = True
+        elif a == '--':
+            ros = False
+        elif ros and a in ('-r', '--remap') and i + 1 < len(argv):
+            i += 1
+            rule = argv[i]
+            lhs, sep, rhs = rule.partition(':=')
+            prefix, colon, name = lhs.rpartition(':')
+            if sep and not name.startswith('__') and (not colon or prefix == owner):
+                rules.append(f'{name}:={rhs}')
+        i += 1
+    return rules
 
 
 def process_age() -> float | None:

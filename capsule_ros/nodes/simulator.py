@@ -443,12 +443,12 @@ class Simulator(Node):
     def recorder_ready(self) -> bool:
         """A recorder publishes progress, and it (or its helper node) subscribes to every tick topic."""
         recorders = {(i.node_namespace, i.node_name)
-                     for i in self.get_publishers_info_by_topic(contract.RECORDER_PROGRESS)}
+                     for i in self.get_publishers_info_by_topic(self._progress_sub.topic_name)}   # remapped
         if not recorders:
             return False
 
         def by_recorder(topic: str) -> bool:
-            return any(ns == i.node_namespace and i.node_name.startswith(name)
+            return any(ns == i.node_namespace and i.node_name.lstrip('_').startswith(name)   # or its helper
                        for i in self.get_subscriptions_info_by_topic(topic) for ns, name in recorders)
 
         if all(by_recorder(p.topic_name) for p in

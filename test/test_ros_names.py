@@ -1,0 +1,40 @@
+"""What a ROS user relies on for names (issue P): helper nodes are hidden and take the user's
+topic remappings; the recorder and the simulator follow a remapped progress topic."""
+from __future__ import annotations
+
+from capsule_ros.processes import fresh_domain_id
+from capsule_ros.testing import wait_until
+
+from conftest import Probe, ros_env, start_node
+
+
+def test_helper_nodes_are_hidden_and_follow_the_users_remaps(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    domain = fresh_domain_id()
+    env = ros_env(domain)
+    probe = Probe('names', domain)
+    remap = ['--ros-args', '-r', 'capsule_recorder/progress:=/rec1/progress']
+    procs = []
+    try:
+        clocks = probe.collect('/clock', Clock)
+        progress = probe.collect('/rec1/progress', Clock)
+        # the simulator waits for a recorder: it sees one only on the remapped progress topic
+        procs.append(start_node('recorder', remap, log_dir=tmp_path, env=env, params_file=None,
+                                params={'output': str(tmp_path / 'names.mcap')}))
+        procs.append(start_node('simulator', remap, log_dir=tmp_path, env=env,
+                                params={'wait_for_recorder': True, 'real_time_factor': 0.0, 'end_time': 0.5}))
+        procs.append(start_node('coil_driver', log_dir=tmp_path, env=env, params={'amplitude': 0.01}))
+        progress.wait_for(lambda items: len(items) > 0, 90, 'progress on the remapped topic')
+        clocks.wait_for(lambda items: len(items) > 10, 90, '/clock from the simulator')
+        names = wait_until(lambda: (n := probe.node.get_node_names_and_namespaces()) and
+                           {'capsule_simulator', 'capsule_recorder'} <= {x for x, _ in n} and n, 30, 'the nodes')
+        helpers = [x for x, _ in names if x not in ('capsule_simulator', 'capsule_recorder', 'coil_driver')
+                   and x.startswith(('capsule', '_capsule'))]
+        assert helpers and all(h.startswith('_') for h in helpers), f'visible helper nodes: {helpers}'
+        assert probe.node.count_publishers('/capsule_recorder/progress') == 0, 'the remap did not reach it'
+        wait_until(lambda: not procs[1].alive(), 120, 'the simulator to reach end_time')
+        assert procs[1].returncode == 0
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
