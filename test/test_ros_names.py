@@ -38,3 +38,27 @@ def test_helper_nodes_are_hidden_and_follow_the_users_remaps(tmp_path):
         for p in procs:
             p.stop()
         probe.close()
+
+
+def test_a_renamed_simulator_is_followed(tmp_path):
+    """Issue P: with -r __node:=sim2 the driver waited for ever for capsule_simulator."""
+    from rosgraph_msgs.msg import Clock
+    domain = fresh_domain_id()
+    env = ros_env(domain)
+    probe = Probe('renamed', domain)
+    procs = []
+    try:
+        clocks = probe.collect('/clock', Clock, stamp=lambda m: m.clock.sec * 1_000_000_000 + m.clock.nanosec)
+        procs.append(start_node('simulator', ['--ros-args', '-r', '__node:=sim2'], log_dir=tmp_path, env=env,
+                                params={'real_time_factor': 0.0}))
+        procs.append(start_node('coil_driver', log_dir=tmp_path, env=env, params={'amplitude': 0.01}))
+        clocks.wait_for(lambda items: probe_max(clocks) > 200_000_000, 90, 'the renamed simulator advancing')
+        wait_until(lambda: "the simulator is named 'sim2'" in procs[1].output(), 30, 'the driver saying so')
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
+
+
+def probe_max(collector) -> int:
+    return collector.latest_ns

@@ -298,8 +298,18 @@ class CoilDriver(Node):
         if not self.simulator_node:
             return True
         infos = self.get_subscriptions_info_by_topic(self.pub.topic_name)
-        return any(i.node_name == self.simulator_node for i in infos) and \
-            self.pub.get_subscription_count() >= len(infos)
+        if any(i.node_name == self.simulator_node for i in infos):
+            return self.pub.get_subscription_count() >= len(infos)
+        # a renamed simulator (-r __node:=sim2): the node that subscribes coil/force and publishes
+        # /clock is the simulator, whatever its name (issue P: the driver waited for ever)
+        clocks = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(CLOCK)}
+        renamed = sorted({i.node_name for i in infos if (i.node_namespace, i.node_name) in clocks})
+        if renamed and self.pub.get_subscription_count() >= len(infos):
+            self.get_logger().warning(
+                f'the simulator is named {renamed[0]!r}, not {self.simulator_node!r} (parameter simulator_node): '
+                'following it', throttle_duration_sec=3600.0)
+            return True
+        return False
 
     def _on_first_clock(self, msg: Any) -> None:
         if not self._clock_seen:
