@@ -62,3 +62,19 @@ def test_a_renamed_simulator_is_followed(tmp_path):
 
 def probe_max(collector) -> int:
     return collector.latest_ns
+
+
+def test_a_plain_p_that_loses_to_the_params_file_is_said(tmp_path):
+    """Issue P: -p amplitude:=0.015 beside default.yaml started the driver at 0 N, silently."""
+    domain = fresh_domain_id()
+    proc = start_node('coil_driver', ['--ros-args', '-p', 'amplitude:=0.015', '-p', 'lockstep_timeout:=2'],
+                      log_dir=tmp_path, env=ros_env(domain))
+    try:
+        wait_until(lambda: 'start-up parameters in force' in proc.output(), 60, 'the start-up line')
+        out = proc.output()
+        assert '-p amplitude:=0.015 on the command line lost to a params file (0.0 in force)' in out
+        assert 'write -p coil_driver:amplitude:=0.015' in out
+        assert 'lockstep_timeout:=2 on the command line lost' not in out     # not in the file: it holds
+        assert 'lockstep_timeout=2.0' in out
+    finally:
+        proc.stop()

@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from typing import Any, Callable
 
-__all__ = ['declare', 'warn_unknown_overrides']
+__all__ = ['declare', 'warn_unknown_overrides', 'lost_command_line_values']
 
 _NUMERIC = '_capsule_float_parameters'
 
@@ -152,4 +152,50 @@ def warn_unknown_overrides(node: Any) -> list[str]:
     for name in unknown:
         node.get_logger().warning(f"unknown parameter '{name}' ignored: {node.get_name()} has no such "
                                   f"parameter (ros2 param list {node.get_fully_qualified_name()} shows them)")
+    given = sorted(n for n in overrides if node.has_parameter(n) and n != 'use_sim_time')
+    if given:   # what the start-up values made of the node, once
+        shown = ', '.join(f'{n}={_short(node.get_parameter(n).value)}' for n in given)
+        node.get_logger().info(f'start-up parameters in force: {shown}')
+    for name, text, value in lost_command_line_values(node, sys.argv):
+        node.get_logger().warning(
+            f'-p {name}:={text} on the command line lost to a params file ({_short(value)} in force): rcl '
+            f"gives the file's {node.get_name()} section precedence over a plain -p; write "
+            f'-p {node.get_name()}:{name}:={text}')
     return unknown
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + '...'
+
+
+def lost_command_line_values(node: Any, argv: Any) -> list[tuple[str, str, Any]]:
+    """``-p name:=value`` of the command line (plain, or ``<node>:name``) whose value is not the
+    one in force: (name, the text given, the value in force).  Values compare as rcl reads them
+    (YAML), integers as the numbers they mean."""
+    import yaml
+    out = []
+    args = list(argv)
+    ros = False
+    for i, a in enumerate(args):
+        if a == '--ros-args':
+            ros = True
+        elif a == '--':
+            ros = False
+        elif ros and a in ('-p', '--param') and i + 1 < len(args):
+            lhs, sep, text = args[i + 1].partition(':=')
+            prefix, colon, name = lhs.rpartition(':')
+            if not sep or (colon and prefix != node.get_name()) or not node.has_parameter(name):
+                continue
+            try:
+                given = yaml.safe_load(text)
+            except yaml.YAMLError:
+                continue
+            value = node.get_parameter(name).value
+            if isinstance(given, int) and not isinstance(given, bool) and isinstance(value, float):
+                given = float(given)
+            if isinstance(value, (list, tuple)):
+                value = list(value)
+            if given != value:
+                out.append((name, text, value))
+    return out

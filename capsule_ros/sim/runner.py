@@ -482,8 +482,8 @@ class SimRunner:
         started late or lost it is served).
         """
         now = time.monotonic()
-        if since is None:
-            since = now
+        if since is None:   # a new wait: its repeats count from now (a control state just went out)
+            since = last_repeat = now
             self.handshake_waits += 1
         if now - since > STALLED_CLOCK_AFTER and self.published_ns >= 0 and self.core.t_ns > self.clock_max_ns:
             self.publish_clock(self.core.t_ns)   # integrated to an edge between two ticks
