@@ -26,6 +26,7 @@ def main() -> int:
     ap.add_argument('--seconds', type=float, default=30.0, help='simulated seconds at 1 kHz')
     args = ap.parse_args()
     import test_bag_analysis as tb
+
     from capsule_ros.analysis.recording import analyze_recording, load_recording, params_for
 
     with tempfile.TemporaryDirectory() as d:

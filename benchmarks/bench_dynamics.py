@@ -26,8 +26,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, 'test'))
 
 from capsule_ros.model import _dynamics_kernel as K  # noqa: E402
-from capsule_ros.model.excitation import Excitation, forcing_between  # noqa: E402
 from capsule_ros.model.dynamics import Dynamics  # noqa: E402
+from capsule_ros.model.excitation import Excitation, forcing_between  # noqa: E402
 from capsule_ros.model.params import CapsuleParams  # noqa: E402
 from capsule_ros.model.resistance import ResistanceMap  # noqa: E402
 

@@ -152,8 +152,9 @@ def main() -> int:
                       f'{plain["ticks"]} states', flush=True)
                 for period in periods:
                     r = run_case(tmp, f'ls{period}_{busy}', period, args.sim_seconds)
-                    print(f'[{load}] lockstep {period * 1e3:g} ms: rtf {r["rtf"]:.3f} ({r["rtf"] / plain["rtf"]:.2f} of '
-                          f'the plain run, cost {100 * (1 - r["rtf"] / plain["rtf"]):.0f} %), answer latency p50 '
+                    ratio = r['rtf'] / plain['rtf']
+                    print(f'[{load}] lockstep {period * 1e3:g} ms: rtf {r["rtf"]:.3f} ({ratio:.2f} of '
+                          f'the plain run, cost {100 * (1 - ratio):.0f} %), answer latency p50 '
                           f'{r["lat50"]:.2f} ms p99 {r["lat99"]:.2f} ms, control states {r["controls"]} for '
                           f'{r["instants"]} instants, recorded {r["recorded"]} of {r["ticks"]} states', flush=True)
     print(f'load average at the end: {os.getloadavg()[0]:.2f}')

@@ -11,7 +11,8 @@ subscribed; ``marker_rate 30`` with a client in this process subscribed to ``cap
 swings with whatever else the machine runs), the simulator's own CPU time (user + sys, from
 ``getrusage`` of the reaped child) per simulated second, less the start-up (a run of 1 ms), is
 compared, and the simulator reports the wall time it spent making and publishing the markers
-(``[capsule_markers]`` line at exit).  The order of the three settings rotates from cycle to cycle.  Then pairs of recorded runs (``capsule-ros run
+(``[capsule_markers]`` line at exit).  The order of the three settings rotates from cycle to cycle.
+Then pairs of recorded runs (``capsule-ros run
 --record``: the recorder takes every topic, the markers too, with back-pressure), markers off
 and on: the real-time factor of a recorded run as fast as possible.  Also measured in this process: the
 cost of one publication as the simulator makes it (geometry, template pack, publish).
@@ -44,7 +45,7 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 
 def sim_stats(text: str) -> dict[str, float]:
-    from bench_nodes import STATS   # the simulator's statistics line, parsed as bench_nodes does
+    from bench_nodes import STATS  # the simulator's statistics line, parsed as bench_nodes does
     m = STATS.search(text)
     if not m:
         raise RuntimeError(f'no statistics line:\n{text[-2000:]}')

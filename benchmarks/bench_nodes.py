@@ -261,7 +261,8 @@ def main() -> int:
     ap.add_argument('--cases', default='alone,client-only,recorder,client',
                     help='comma list of alone, client-only, recorder, client (= recorder + client)')
     ap.add_argument('--no-startup', action='store_true')
-    ap.add_argument('--keep', metavar='DIR', help='keep the logs and recordings in DIR (default: a temporary directory)')
+    ap.add_argument('--keep', metavar='DIR',
+                    help='keep the logs and recordings in DIR (default: a temporary directory)')
     ap.add_argument('-p', '--sim-param', action='append', default=[], metavar='NAME=VALUE',
                     help='extra simulator parameter (repeatable), e.g. recorder_lead=8')
     opts = ap.parse_args()

@@ -265,9 +265,6 @@ def main() -> None:
                         r = run_once(rate, args.duration, executor, drain, args.lead, Path(tmp),
                                      poll, depth, args.progress_period, tuple(args.param),
                                      args.heartbeat)
-                        lost = {t.split('/')[-1]: r['published_per_topic'] - n
-                                for t, n in r['written_per_topic'].items()
-                                if n != r['published_per_topic']}
                         where = r['lost_where'] if r['lost'] else ''
                         print(f'{tag} {r["offered_msgs_per_s"]:14.0f} '
                               f'{r["messages"]:10d} {r["written"]:8d} {r["lost"]:5d} '

@@ -176,6 +176,7 @@ def task_overhead(jobs: int, n: int = 400) -> None:
 def map2d(jobs: int, png: str | None, keep_csv: str | None = None) -> None:
     """10 x 10 map (fold height x half-width) through the CLI on a local Dask cluster."""
     import csv
+
     from capsule_ros.cli import main as cli
     heights = ('folds.height', 1.0e-3, 3.25e-3, 0.25e-3)
     widths = ('folds.half_width', 1.0e-3, 5.5e-3, 0.5e-3)

@@ -16,8 +16,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from .model.params import (FOLD_KEYS, MAX_FOLDS, PARAMETER_SPECS, CapsuleParams, ParameterError, show,
-                           unknown_names)
+from .model.params import FOLD_KEYS, MAX_FOLDS, PARAMETER_SPECS, CapsuleParams, ParameterError, show, unknown_names
 from .paths import share_file
 from .sim.contract import SIMULATOR_NODE
 

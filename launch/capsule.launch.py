@@ -19,7 +19,6 @@ same mapping.  Set ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit, OnShutdown
 from launch.events import Shutdown
@@ -28,6 +27,7 @@ from launch_ros.actions import Node
 
 from capsule_ros.launch_args import ARGUMENTS, node_overrides, recording, write_overrides
 from capsule_ros.sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
+from launch import LaunchDescription
 
 
 def _nodes(context):

@@ -22,10 +22,9 @@ from typing import Any, Sequence
 
 import pytest
 
-from capsule_ros.testing import Collector, wait_until  # noqa: F401 - re-exported to the tests
+from capsule_ros.testing import Collector, param_text, wait_until  # noqa: F401 - re-exported to the tests
 from capsule_ros.testing import NodeProcess as _NodeProcess
 from capsule_ros.testing import Probe as _Probe
-from capsule_ros.testing import param_text
 
 REPO = Path(__file__).resolve().parent.parent
 DOMAIN_RANGE = (70, 99)

@@ -243,11 +243,12 @@ def test_steady_class_irregular_and_count_mismatch():
 
 
 def test_flatten_message_names_joint_state_elements():
-    from sensor_msgs.msg import JointState
-    from rclpy.serialization import serialize_message
-    from mcap_ros2.decoder import DecoderFactory
-    from capsule_ros.bag.schema import message_definition
     from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from capsule_ros.bag.schema import message_definition
 
     js = JointState(name=['x_c', 'v_c'], position=[1.5, -2.0])
     js.header.frame_id = 'intestine'
@@ -422,6 +423,7 @@ def test_refuses_a_bad_config(tmp_path):
 def test_refuses_state_without_needed_quantities(tmp_path):
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
+
     from capsule_ros.bag import BagWriter, TopicInfo
     w = BagWriter(tmp_path / 'odd.mcap')
     ch = w.add_topic(TopicInfo('/capsule/state', 'sensor_msgs/msg/JointState'))
@@ -654,10 +656,10 @@ def test_analysis_needs_no_ros(run_bag, tmp_path):
 
 def test_replayed_real_recording_records_and_analyses_the_same(real_bag, tmp_path):
     """real run -> replay -> recorder: the same bytes on the capsule topics, the same summary."""
+    from conftest import DOMAIN_ID, NodeProcess, Probe, ros_env, wait_until
     from rosgraph_msgs.msg import Clock
 
     from capsule_ros.bag import read_raw_messages
-    from conftest import DOMAIN_ID, NodeProcess, Probe, ros_env, wait_until
 
     domain = DOMAIN_ID   # CAPSULE_TEST_DOMAIN_ID when set: never another session's domain
     topics = ['/capsule/state', '/capsule/pose', '/capsule/pitch', '/capsule/resisting_force',

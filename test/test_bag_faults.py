@@ -21,13 +21,20 @@ from pathlib import Path
 import pytest
 from rosbags.highlevel import AnyReader
 
-from capsule_ros.bag import (BagWriteError, BagWriter, SplitBagWriter, TopicInfo,
-                             TruncatedBagWarning, read_raw_messages, summary)
+from capsule_ros.bag import (
+    BagWriteError,
+    BagWriter,
+    TopicInfo,
+    TruncatedBagWarning,
+    read_raw_messages,
+    summary,
+)
 
 CHILD = textwrap.dedent('''
     import json, resource, signal, sys
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    limit, out, n, flush_every, split = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+    limit, out, n = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+    flush_every, split = int(sys.argv[4]), int(sys.argv[5])
     from capsule_ros.bag import BagWriteError, BagWriter, SplitBagWriter, TopicInfo
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -42,7 +49,8 @@ CHILD = textwrap.dedent('''
             return call(*a, **k)
         except BagWriteError as exc:
             raised.append(str(exc))
-    w = guard(SplitBagWriter, out, chunk_size=1024, max_bytes=split) if split else guard(BagWriter, out, chunk_size=1024)
+    w = (guard(SplitBagWriter, out, chunk_size=1024, max_bytes=split) if split
+         else guard(BagWriter, out, chunk_size=1024))
     if w is None:
         print(json.dumps({'created': False, 'raised': raised}))
         sys.exit(0)
@@ -158,8 +166,9 @@ class FullDisk:
 @pytest.mark.parametrize('budget', [3_000, 20_000, 45_000])
 @pytest.mark.parametrize('frees_up', [False, True])
 def test_disk_full(monkeypatch, tmp_path, budget, frees_up):
-    import capsule_ros.bag.writer as writer_module
     from rosbags.typesys import Stores, get_typestore
+
+    import capsule_ros.bag.writer as writer_module
     ts = get_typestore(Stores.ROS2_JAZZY)
     f64 = ts.types['std_msgs/msg/Float64']
     disk = FullDisk(budget, frees_up)
@@ -189,8 +198,9 @@ def test_disk_full(monkeypatch, tmp_path, budget, frees_up):
 
 def test_error_at_close_is_raised_by_close_once(monkeypatch, tmp_path):
     """All chunks fit, the summary does not: close() says so; the data is all there."""
-    import capsule_ros.bag.writer as writer_module
     from rosbags.typesys import Stores, get_typestore
+
+    import capsule_ros.bag.writer as writer_module
     ts = get_typestore(Stores.ROS2_JAZZY)
     f64 = ts.types['std_msgs/msg/Float64']
     path = tmp_path / 'close.mcap'

@@ -26,8 +26,16 @@ from rosbags.typesys import Stores, get_typestore
 
 from capsule_ros.analysis.motion import AnalysisError
 from capsule_ros.analysis.recording import load_recording
-from capsule_ros.bag import (BagWriter, NotMcapError, TopicInfo, TruncatedBagWarning, read_messages,
-                             read_raw_messages, recover, summary)
+from capsule_ros.bag import (
+    BagWriter,
+    NotMcapError,
+    TopicInfo,
+    TruncatedBagWarning,
+    read_messages,
+    read_raw_messages,
+    recover,
+    summary,
+)
 from capsule_ros.bag.reader import MCAP_MAGIC as MAGIC
 from capsule_ros.sim.contract import STATE_NAMES
 

@@ -17,10 +17,23 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from capsule_ros.bag import (BagExistsError, BagWriter, MessageDefinitionError, NotMcapError,
-                             SplitBagWriter, TopicInfo, TruncatedBagWarning, message_definition,
-                             parse_qos_profiles_yaml, qos_profiles_yaml, read_messages,
-                             read_raw_messages, recover, split_paths, summary)
+from capsule_ros.bag import (
+    BagExistsError,
+    BagWriter,
+    MessageDefinitionError,
+    NotMcapError,
+    SplitBagWriter,
+    TopicInfo,
+    TruncatedBagWarning,
+    message_definition,
+    parse_qos_profiles_yaml,
+    qos_profiles_yaml,
+    read_messages,
+    read_raw_messages,
+    recover,
+    split_paths,
+    summary,
+)
 from capsule_ros.bag.schema import SEPARATOR
 
 TS = get_typestore(Stores.ROS2_JAZZY)

@@ -2,8 +2,15 @@
 import numpy as np
 import pytest
 
-from capsule_ros.analysis.classify import (IRREGULAR, MotionClass, classify, counts_per_period,
-                                           family_of_label, impacts_per_period, paper_label)
+from capsule_ros.analysis.classify import (
+    IRREGULAR,
+    MotionClass,
+    classify,
+    counts_per_period,
+    family_of_label,
+    impacts_per_period,
+    paper_label,
+)
 
 
 def logistic(r, n, x0=0.3, skip=2000):

@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_bag_hostile import write_recording
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'

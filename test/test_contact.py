@@ -1,11 +1,11 @@
 """Contact wrench (eqs. 1-26) against geometry: hand results, symmetry, brute force."""
 import math
 
+import brute_force_contact as bf
 import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import brute_force_contact as bf
 from capsule_ros.model.contact import ContactModel, fold_profile
 from capsule_ros.model.params import CapsuleParams, Fold
 

@@ -11,10 +11,10 @@ import math
 import threading
 import time
 
+from conftest import Probe, ros_env, stamp_ns, start_node
+
 from capsule_ros.processes import fresh_domain_id
 from capsule_ros.testing import wait_until
-
-from conftest import Probe, ros_env, start_node, stamp_ns
 
 NS = 1_000_000_000
 MS = 1_000_000

@@ -24,7 +24,6 @@ from collections import defaultdict
 from typing import Any, Callable
 
 import pytest
-
 from conftest import REPO, NodeProcess, ros_env, wait_until
 
 from capsule_ros.bag.schema import message_definition
@@ -109,7 +108,7 @@ class FoxgloveClient:
     def decoded(self, sub_id: int) -> list[tuple[int, Any]]:
         """(log time, message) of a subscription, decoded by rosbags from the advertised schema."""
         if sub_id not in self._decoders:
-            from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+            from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
             ch = self._subs[sub_id]
             store = get_typestore(Stores.EMPTY)

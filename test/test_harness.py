@@ -1,5 +1,4 @@
 """The controller-testing harness (capsule_ros.testing) and the example controller over real DDS."""
-import os
 import sys
 from pathlib import Path
 

@@ -20,8 +20,7 @@ from hypothesis import strategies as st
 
 from capsule_ros.config import load_capsule_params, load_parameters_file, parse_overrides
 from capsule_ros.launch_args import ARGUMENTS, LaunchArgumentError, node_overrides
-from capsule_ros.model.params import (FOLD_KEYS, MAX_FOLDS, PARAMETER_SPECS, CapsuleParams,
-                                      ParameterError, spec)
+from capsule_ros.model.params import FOLD_KEYS, MAX_FOLDS, PARAMETER_SPECS, CapsuleParams, ParameterError, spec
 from capsule_ros.sim.fold_climber import ClimberSettings, FoldClimber
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
@@ -248,7 +247,7 @@ def test_node_overrides_are_typed_or_name_the_argument(values):
     except LaunchArgumentError as exc:
         one_line_naming(exc, list(values))
         return
-    for node, params in out.items():
+    for _node, params in out.items():
         for name, value in params.items():
             if name == 'wait_for_recorder':
                 assert value is True

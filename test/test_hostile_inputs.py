@@ -179,6 +179,7 @@ def test_a_lost_cluster_fails_the_outstanding_tasks_then_raises():
     after the first result (the real clusters are in test_sweep_dask.py)."""
     import threading
     from concurrent.futures import ThreadPoolExecutor
+
     from capsule_ros.analysis.executors import ClusterLost
     from capsule_ros.analysis.tasks import Task, iter_sweep
     release = threading.Event()

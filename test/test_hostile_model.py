@@ -21,9 +21,17 @@ from hypothesis import strategies as st
 
 from capsule_ros.model.dynamics import Dynamics, DynamicsError
 from capsule_ros.model.excitation import Excitation, forcing_between
-from capsule_ros.model.params import (MAX_HALF_WIDTH, MIN_TIME_SCALE, PARAMETER_SPECS, TABLE1,
-                                      CapsuleParams, Fold, ParameterError, load_range,
-                                      spec)
+from capsule_ros.model.params import (
+    MAX_HALF_WIDTH,
+    MIN_TIME_SCALE,
+    PARAMETER_SPECS,
+    TABLE1,
+    CapsuleParams,
+    Fold,
+    ParameterError,
+    load_range,
+    spec,
+)
 from capsule_ros.model.resistance import COLUMNS, influence_range
 
 SPECS = {s.name: s for s in PARAMETER_SPECS}

@@ -11,11 +11,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import DOMAIN_ID
 
 from capsule_ros.processes import child_env
 from capsule_ros.sim.contract import EXECUTABLES
-
-from conftest import DOMAIN_ID
 
 
 def _package_prefix() -> Path:

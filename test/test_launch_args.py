@@ -12,12 +12,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from capsule_ros.launch_args import (ARGUMENTS, LaunchArgumentError, node_overrides, recording,
-                                     write_overrides)
-from capsule_ros.sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
-
 from conftest import DEFAULT_CONFIG, REPO
+
+from capsule_ros.launch_args import ARGUMENTS, LaunchArgumentError, node_overrides, recording, write_overrides
+from capsule_ros.sim.contract import COIL_DRIVER_NODE, RECORDER_NODE, SIMULATOR_NODE
 
 LAUNCH_FILE = REPO / 'launch' / 'capsule.launch.py'
 

@@ -13,10 +13,9 @@ import pytest
 
 from capsule_ros.model.params import TABLE1, CapsuleParams
 from capsule_ros.model.resistance import ResistanceMap
-from capsule_ros.sim.engine import NS, SimCore
+from capsule_ros.sim.engine import SimCore
 from capsule_ros.sim.force_schedule import ForceSchedule
-from capsule_ros.sim.lockstep import (CONTINUE, WAIT, CommandError, LockstepGate, check_period, parse_command,
-                                      period_ns)
+from capsule_ros.sim.lockstep import CONTINUE, WAIT, CommandError, LockstepGate, check_period, parse_command, period_ns
 from capsule_ros.sim.runner import Settings, SimRunner
 from capsule_ros.sim.wave import Wave, WaveSchedule
 

@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import stamp_ns
 
 from capsule_ros.model._contact_kernel import _gap
@@ -201,10 +200,9 @@ def test_a_recording_holds_the_markers_and_renders(tmp_path):
     import subprocess
     import sys
 
+    from conftest import DEFAULT_CONFIG, DOMAIN_ID, REPO, ros_env
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
-
-    from conftest import DEFAULT_CONFIG, DOMAIN_ID, REPO, ros_env
 
     end = 0.5
     bag = tmp_path / 'run.mcap'

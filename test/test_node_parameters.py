@@ -21,7 +21,7 @@ def _types(probe, node: str, names: list[str]) -> list[int]:
 
 
 def test_integers_are_numbers_for_every_node(tmp_path, probe, launch):
-    from test_replay import write_seq_bag   # a small bag to play
+    from test_replay import write_seq_bag  # a small bag to play
 
     bag = write_seq_bag(tmp_path / 'seq.mcap', 50, 0.01)
     sim = launch('simulator', params={'real_time_factor': 2, 'end_time': 30, 'publish_rate': 500})

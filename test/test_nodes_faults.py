@@ -6,7 +6,6 @@ from __future__ import annotations
 import signal
 
 import pytest
-
 from conftest import Probe, ros_env, stamp_ns, wait_until
 
 from capsule_ros.sim.contract import CLOCK, COIL_DRIVER_NODE, SIMULATOR_NODE

@@ -13,14 +13,23 @@ from __future__ import annotations
 import math
 
 import pytest
+from conftest import Probe, stamp_ns, start_node, wait_until
 from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 
-from conftest import Probe, start_node, stamp_ns, wait_until
 from capsule_ros.processes import fresh_domain_id
-
-from capsule_ros.sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FORCE,
-                                      COIL_FREQUENCY, FOLD_CLIMBER_NODE, RECORDER_NODE, SIMULATOR_NODE, STATE)
+from capsule_ros.sim.contract import (
+    CLOCK,
+    COIL_AMPLITUDE,
+    COIL_DRIVER_NODE,
+    COIL_DUTY_CYCLE,
+    COIL_FORCE,
+    COIL_FREQUENCY,
+    FOLD_CLIMBER_NODE,
+    RECORDER_NODE,
+    SIMULATOR_NODE,
+    STATE,
+)
 
 NODES = (SIMULATOR_NODE, COIL_DRIVER_NODE, RECORDER_NODE, FOLD_CLIMBER_NODE)
 
@@ -54,8 +63,8 @@ ACTION = st.one_of(
 
 @pytest.fixture(scope='module')
 def rig(tmp_path_factory):
-    from sensor_msgs.msg import JointState
     from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
     logs = tmp_path_factory.mktemp('fuzz')
     probe = Probe('fuzz_probe')
     procs = []
@@ -243,12 +252,12 @@ REPLAY_DOMAIN = fresh_domain_id()     # its own domain: its /clock must not reac
 
 @pytest.fixture(scope='module')
 def replay_rig(tmp_path_factory):
+    from conftest import NodeProcess, ros_env
     from rclpy.serialization import serialize_message
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
 
     from capsule_ros.bag import BagWriter, TopicInfo
-    from conftest import NodeProcess, ros_env
     tmp = tmp_path_factory.mktemp('replay_fuzz')
     bag = tmp / 'small.mcap'
     w = BagWriter(bag)

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO, ros_env, start_node
 
 from capsule_ros.sim import contract

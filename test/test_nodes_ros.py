@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import stamp_ns, wait_until
 
 from capsule_ros.model.params import CapsuleParams
@@ -266,6 +265,7 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
         [P.R, 1000.0, 'G']
     # every parameter is described, the physical ones with their range
     from rcl_interfaces.srv import DescribeParameters, ListParameters
+
     from capsule_ros.model.params import PARAMETER_SPECS
     names = list(probe.call(ListParameters, '/capsule_simulator/list_parameters').result.names)
     descs = probe.call(DescribeParameters, '/capsule_simulator/describe_parameters',
@@ -277,7 +277,7 @@ def test_bad_inputs_refused_and_nodes_live(launch, probe):
     for spec in PARAMETER_SPECS:
         (rng,) = by_name[spec.name].floating_point_range
         assert (rng.from_value, rng.to_value) == (spec.lo, spec.hi), spec.name
-    from capsule_ros.sim.run_settings import RANGES   # the table the launch arguments check against
+    from capsule_ros.sim.run_settings import RANGES  # the table the launch arguments check against
     for name, bounds in RANGES.items():
         (rng,) = by_name[name].floating_point_range
         assert (rng.from_value, rng.to_value) == bounds, name

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.model.dynamics import Dynamics
+from capsule_ros.model.excitation import Excitation, forcing_between
 from capsule_ros.model.params import CapsuleParams, ParameterError
 from capsule_ros.model.resistance import ResistanceMap
+from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
 from capsule_ros.sim.contract import STATE_NAMES
 from capsule_ros.sim.engine import CHUNK_TICKS, NS, SimCore, TickGrid
 from capsule_ros.sim.force_schedule import ForceSchedule
-from capsule_ros.nodes.coil_driver import MAX_FREQUENCY, Wave, WaveSchedule, check_value
 
 
 def drain(ws: WaveSchedule, until_ns: int) -> list[tuple[int, float]]:
@@ -257,6 +257,7 @@ def test_fresh_domains_skip_one_in_use_and_stay_out_of_the_ephemeral_ports(monke
     """A domain whose discovery port a participant holds is not handed out; no range reaches 102,
     where RTPS ports (7400 + 250 d + ...) fall inside Linux's ephemeral range."""
     import socket
+
     from capsule_ros import processes
     assert processes.DOMAIN_RANGE[1] <= 101 and processes.PICK_RANGE[1] <= 101
     monkeypatch.setenv('CAPSULE_ROS_DOMAIN_RANGE', '20-21')

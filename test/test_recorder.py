@@ -24,13 +24,12 @@ from pathlib import Path
 
 import pytest
 from conftest import Probe, ros_env, wait_until
-from capsule_ros.processes import fresh_domain_id
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosReliability
 
-from capsule_ros.bag import (TruncatedBagWarning, read_messages, read_raw_messages, recover,
-                             split_paths, summary)
+from capsule_ros.bag import TruncatedBagWarning, read_messages, read_raw_messages, recover, split_paths, summary
+from capsule_ros.processes import fresh_domain_id
 
 DOMAIN = fresh_domain_id()
 PROGRESS = '/capsule_recorder/progress'
@@ -72,7 +71,7 @@ class Recorder:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
-                raise AssertionError(f'recorder ignored signal {sig}:\n{self.log()}')
+                raise AssertionError(f'recorder ignored signal {sig}:\n{self.log()}') from None
         self._log.close()
         return self.proc.returncode
 
@@ -210,8 +209,8 @@ def test_sigterm_finishes_the_file(tmp_path, probe, start):
 
 
 def test_sigkill_keeps_every_flushed_chunk(tmp_path, probe, start):
-    from mcap.stream_reader import StreamReader
     from mcap.records import Message
+    from mcap.stream_reader import StreamReader
     from rosbags.highlevel import AnyReaderError
     from std_msgs.msg import Float64
 
@@ -408,6 +407,7 @@ def test_bad_parameters_are_refused_without_losing_data(tmp_path, probe, start):
 
 def test_default_output_name_in_the_cwd(tmp_path, probe, start):
     import re
+
     from std_srvs.srv import Trigger
     rec = start(None, topics="['/clock']")
     client = probe.node.create_client(Trigger, '/capsule_recorder/split')

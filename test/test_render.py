@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from offline_recording import write_offline_recording
 
 from capsule_ros.analysis.recording import load_recording, params_for
@@ -200,7 +199,8 @@ def _no_state_bag(path: Path) -> Path:
     ('not_mcap', 'MCAP'), ('no_state', 'capsule/state'), ('missing', 'does not exist'),
     ('from_past_end', 'past the end'), ('extension', 'unknown format'), ('fps0', '--fps'),
     ('fps_neg', '--fps'), ('speed0', '--speed'), ('to_before_from', 'before'),
-    ('fps_huge', 'above the limit'), ('speed_tiny', 'above the limit'), ('frames_many', f'limit of {MAX_FRAMES} frames'),
+    ('fps_huge', 'above the limit'), ('speed_tiny', 'above the limit'),
+    ('frames_many', f'limit of {MAX_FRAMES} frames'),
     ('mp4_fps_1e6', 'above the limit'),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(run_bag, tmp_path, case, word):

@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import NodeProcess, Probe, ros_env, wait_until
+
 from capsule_ros.processes import fresh_domain_id
 
 DOMAIN = fresh_domain_id()
@@ -403,10 +403,9 @@ def test_a_topic_of_several_types_is_refused_by_name_and_the_rest_played(tmp_pat
     it and its types; it was played as String, JointState bytes included); /rt/two, two Float64
     channels, is played whole on one publisher; the other topics as recorded."""
     from geometry_msgs.msg import WrenchStamped
+    from offline_recording import write_offline_recording
     from std_msgs.msg import Float64
     from std_srvs.srv import Trigger
-
-    from offline_recording import write_offline_recording
     from test_hostile_files import write_multichannel
 
     from capsule_ros.bag import read_raw_messages, summary

@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import DOMAIN_ID, REPO, ros_env, start_node, wait_until
 
 #: a node's clean exit after a signal: the recorder drains <= 1 s, the simulator flushes <= 2 s

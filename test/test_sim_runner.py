@@ -203,8 +203,8 @@ def test_the_summary_factor_leaves_pauses_and_resets_out(runners):
     """Issue O: after pauses and resets the exit line printed a 'mean real-time factor' of 0.098 for
     a run at real time: simulated time over the wall time from the first to the last tick, pauses
     and the time lost to resets included."""
-    import time
     import re
+    import time
     port = FakePort()
     r = runners(port, rtf=1.0)
     r.receive_force(0, 0.0)

@@ -34,7 +34,7 @@ def test_edges_are_ordered_from_the_period_index_and_alternate(amp, freq, duty, 
         vals = [v for _, v in out]
         assert set(vals) <= {amp, 0.0}
         assert all(a != b for a, b in zip(vals, vals[1:]))       # rise, fall, rise, ...
-        for k, (t, v) in enumerate(out):                          # eq. (28) from the index
+        for k, (t, _v) in enumerate(out):                          # eq. (28) from the index
             n = k // 2
             assert t == edge_ns(start_ns, n, freq, duty, falling=bool(k % 2))
     else:

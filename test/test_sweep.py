@@ -10,14 +10,11 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from capsule_ros.analysis.continuation import (ContinuationSettings, continuation,
-                                               critical_force, pd_grid)
+from capsule_ros.analysis.continuation import ContinuationSettings, continuation, critical_force, pd_grid
 from capsule_ros.analysis.portraits import crossing_series, steady_series
-from capsule_ros.analysis.tasks import (Task, critical_force_task, critical_force_tasks,
-                                        run_sweep, vary_params)
+from capsule_ros.analysis.tasks import Task, critical_force_task, critical_force_tasks, run_sweep, vary_params
 from capsule_ros.model.folds import crossed_position, fold_crossed, folds_crossed, next_fold
 from capsule_ros.model.params import CapsuleParams, Fold, ParameterError
-
 
 pytestmark = pytest.mark.usefixtures('private_map_cache')
 
@@ -272,8 +269,8 @@ def test_steady_series_continues_the_recorded_motion(tmp_path):
 def test_command_line_defaults_are_the_library_defaults():
     """The same continuation from the CLI and from the library (chaotic stretches are
     sensitive to the last bit of a tolerance)."""
-    from capsule_ros.cli.sec33 import _settings
     from capsule_ros.cli import build_parser
+    from capsule_ros.cli.sec33 import _settings
     for cmd in (['bifurcation', '--from', '0.005', '--to', '0.01', '--step', '0.001'],
                 ['critical-force', '--vary', 'folds.height', '0.001', '0.002', '0.001',
                  '--csv', 'x.csv']):

@@ -123,6 +123,7 @@ def test_a_cluster_started_with_the_dask_commands(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
+
     from dask.distributed import Client
     root = Path(__file__).resolve().parent.parent
     dask_cmd = [sys.executable, '-m', 'distributed.cli.dask_scheduler']
@@ -281,6 +282,7 @@ def test_killing_the_scheduler_fails_the_sweep_in_one_line(tmp_path):
 
 def test_an_address_where_nothing_listens_is_refused_at_once(tmp_path, capsys):
     import socket
+
     from helpers import time_bound
     with socket.socket() as s:            # a loopback port that was free a moment ago
         s.bind(('127.0.0.1', 0))

@@ -111,7 +111,7 @@ def params_for(rec: Recording, config: str | os.PathLike | None,
         try:
             return CapsuleParams.from_flat(flat), f'the recording ({PARAM_EVENTS_TOPIC})'
         except ParameterError as exc:
-            warnings.warn(f'recorded simulator parameters unusable ({exc}); using the file')
+            warnings.warn(f'recorded simulator parameters unusable ({exc}); using the file', stacklevel=2)
     params = load_capsule_params(config, dict(overrides or {}))
     return params, f'{config or "config/default.yaml"}'
 
@@ -267,7 +267,7 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
             if issubclass(w.category, TruncatedBagWarning):
                 truncated.append(str(w.message))
             elif 'cannot decode' not in str(w.message):
-                warnings.warn(w.message, w.category)
+                warnings.warn(w.message, w.category, stacklevel=2)
     where = paths[0] if len(paths) == 1 else f'{paths[0]} (+{len(paths) - 1} split files)'
     wrong_type = {k: v for k, v in wrong_type.items() if k not in good_type}
     if STATE_TOPIC in wrong_type:
@@ -275,10 +275,10 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
                             f'not {EXPECTED_TYPES[STATE_TOPIC]}: not a recording of {SIMULATOR_NODE}')
     for name, kind in sorted(wrong_type.items()):
         warnings.warn(f'{where}: {name} is of type {kind or "unknown"}, not {EXPECTED_TYPES[name]}; '
-                      'ignored')
+                      'ignored', stacklevel=2)
     for (name, kind), n in sorted(ignored.items()):
         warnings.warn(f'{where}: {name} has {n} messages of type {kind or "unknown"} besides '
-                      f'{EXPECTED_TYPES[name]}: those left out, the {EXPECTED_TYPES[name]} channels read')
+                      f'{EXPECTED_TYPES[name]}: those left out, the {EXPECTED_TYPES[name]} channels read', stacklevel=2)
     if names is None:
         seen = ', '.join(sorted(counts)) or 'none'
         raise AnalysisError(f'{where}: no {STATE_TOPIC} messages (sensor_msgs/JointState of '
@@ -331,7 +331,7 @@ def load_recording(path: str | os.PathLike | Sequence[str | os.PathLike],
         truncated='; '.join(truncated) or None, messages=extras, paths=paths, notes=notes,
         channels=channels)
     if renamed:
-        warnings.warn(f'{where}: {STATE_TOPIC} changed its list of names; later messages ignored')
+        warnings.warn(f'{where}: {STATE_TOPIC} changed its list of names; later messages ignored', stacklevel=2)
     return rec
 
 

@@ -1,5 +1,6 @@
 """Figures of Sec. 3.3: bifurcation diagrams (Figs. 9-10, 11b-e ...) and critical boundaries
-(Figs. 8a, 11a, 12a, 13a) and maps of the critical force over two parameters.  matplotlib with the Agg backend, no display needed."""
+(Figs. 8a, 11a, 12a, 13a) and maps of the critical force over two parameters.  matplotlib with the
+Agg backend, no display needed."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,8 +9,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .classify import FAMILY_COLOURS, family_of_label, paper_label
-from .figures import pyplot, save
 from .continuation import Continuation
+from .figures import pyplot, save
 
 __all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_critical_map', 'plot_portraits',
            'plot_crossing', 'axis_unit']

@@ -20,9 +20,19 @@ message the writer counts as written, and ``lost`` counts the others (see ``writ
 QoS: :func:`qos_for_offers` is the QoS rule of an endpoint matching recorded or live
 publishers' offers (the recorder's subscriptions, the replay's publishers).
 """
-from .reader import (BagMessage, BagSummary, NotMcapError, RawBagMessage, TopicSummary,
-                     TruncatedBagWarning, read_messages, read_raw_messages, recover, summary)
 from .qos import parse_qos_profiles_yaml, qos_for_offers, qos_profiles_yaml, qos_to_dict
+from .reader import (
+                     BagMessage,
+                     BagSummary,
+                     NotMcapError,
+                     RawBagMessage,
+                     TopicSummary,
+                     TruncatedBagWarning,
+                     read_messages,
+                     read_raw_messages,
+                     recover,
+                     summary,
+)
 from .schema import MessageDefinitionError, message_definition
 from .writer import BagExistsError, BagWriteError, BagWriter, SplitBagWriter, TopicInfo, split_paths
 

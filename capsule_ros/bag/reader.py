@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
 import yaml
-from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC
@@ -231,7 +230,8 @@ def read_messages(path: str | os.PathLike,
     usable schema is yielded as its raw bytes (with a warning once per topic).
     Topic names may omit the leading ``/``.  ``types`` (topic -> message type): on the topics
     it names, only the channels of that type are read (a topic may have channels of several
-    types).  Raises :class:`NotMcapError` for a non-MCAP file; warns :class:`TruncatedBagWarning` after the last readable
+    types).  Raises :class:`NotMcapError` for a non-MCAP file; warns :class:`TruncatedBagWarning`
+    after the last readable
     message of a damaged file.
     """
     from mcap_ros2.decoder import DecoderFactory

@@ -4,7 +4,8 @@ then its analysis.
 Simulator + coil driver + the example controller ``fold_climber`` + recorder, as
 processes on a domain of their own (loopback discovery only), in lockstep by default (time waits
 at every control instant for the controller's answer, so the run is the same on every machine;
-as fast as possible), on ``config/two_folds.yaml`` (Fig. 6: a 1.67 mm and a 2.34 mm fold).  The controller only uses the public topics: it cruises at a drive whose
+as fast as possible), on ``config/two_folds.yaml`` (Fig. 6: a 1.67 mm and a 2.34 mm fold).  The
+controller only uses the public topics: it cruises at a drive whose
 mean ``D P_d`` is below the friction bound ``mu G`` (so on flat tissue the
 capsule creeps at a believable speed instead of accelerating without bound),
 raises the amplitude, then the duty cycle, while a fold stalls it, and backs
@@ -22,7 +23,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ['register', 'add_arguments', 'run', 'report']
 

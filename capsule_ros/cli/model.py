@@ -24,9 +24,9 @@ POSITION_LIMIT = 10.0            #: |x_c| accepted anywhere [m]
 
 # ------------------------------------------------------------------ force-curve
 def cmd_force_curve(args) -> int:
+    from ..analysis.plots import plot_force_curve
     from ..mapcache import load_or_build
     from ..model.resistance import influence_range
-    from ..analysis.plots import plot_force_curve
 
     params = params_from_args(args)
     lo, hi = influence_range(params)
@@ -34,7 +34,8 @@ def cmd_force_curve(args) -> int:
     x1 = args.x_to if args.x_to is not None else (hi + 2e-3 if params.folds else 5e-3)
     if not x1 > x0:
         raise ParameterError(f'--to ({x1}) must be greater than --from ({x0})')
-    n = check_workload('--from .. --to in steps of --step gives positions', math.floor((x1 - x0) / args.step + 1e-9) + 1,
+    n = check_workload('--from .. --to in steps of --step gives positions',
+                       math.floor((x1 - x0) / args.step + 1e-9) + 1,
                        MAX_POSITIONS, 'use a larger --step')
     xs = x0 + args.step * np.arange(n)
     models = ['G', 'T'] if args.model == 'both' else [args.model]
@@ -59,9 +60,9 @@ def cmd_force_curve(args) -> int:
 
 # ------------------------------------------------------------------ simulate
 def cmd_simulate(args) -> int:
+    from ..analysis.plots import plot_time_series
     from ..mapcache import load_or_build
     from ..model.dynamics import simulate
-    from ..analysis.plots import plot_time_series
 
     params = params_from_args(args)
     exc = Excitation(amplitude=args.amplitude, frequency=args.frequency, duty_cycle=args.duty)

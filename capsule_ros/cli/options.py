@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 
 __all__ = ['finite', 'positive', 'nonneg', 'positive_int', 'within', 'check_workload', 'domain_id',
            'domain_from_env', 'DOMAIN_IDS']

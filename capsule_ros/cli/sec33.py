@@ -131,6 +131,7 @@ def _run_continuation(args, params, grid, settings):
 
 def cmd_bifurcation(args) -> int:
     import csv
+
     from ..analysis.classify import paper_label
     from ..analysis.continuation import check_forces, check_workload, pd_grid
     from ..analysis.sec33_plots import plot_bifurcation
@@ -250,6 +251,7 @@ class _Progress:
         self.quiet, self.bar = quiet, None
         if not quiet and total and sys.stderr.isatty():
             import shutil
+
             from tqdm import tqdm
             try:                        # a terminal that reports no size gets 80 x 24
                 size = os.get_terminal_size(sys.stderr.fileno())
@@ -351,9 +353,8 @@ def cmd_critical_force(args) -> int:
 
 def _sweep(args, out, todo, names, two_d, scheduler, what, resumed, t0) -> None:
     """Run ``todo`` where ``--scheduler``/``--jobs`` say, a row of ``out`` per finished point."""
-    from ..analysis.executors import open_executor
+    from ..analysis.executors import ClusterLost, open_executor
     from ..analysis.tasks import iter_sweep
-    from ..analysis.executors import ClusterLost
     with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where), \
             out.open():
         print(f'{what}, P_d {args.pd_from * 1e3:g}..{args.pd_to * 1e3:g} mN '

@@ -46,10 +46,10 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from capsule_ros.bag.schema import MessageDefinitionError, message_definition
 
-from . import DEFAULT_HOST, DEFAULT_PORT, NODE_NAME
 from ..bag.qos import qos_for_offers
 from ..dds import fastdds_profile
 from ..nodes._subscriptions import message_class, take_all
+from . import DEFAULT_HOST, DEFAULT_PORT, NODE_NAME
 
 __all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'NODE_NAME', 'MESSAGE_ENCODING', 'DEFAULT_CLIENT_BUFFER_MB',
            'BridgeError', 'ClientRelay', 'FoxgloveBridge', 'check_client_buffer', 'check_host',

@@ -257,7 +257,7 @@ def _solve_delta(x_c, gamma, d0, G, R, L, E, H, fx, fh, fw, gx, gw, panel, tol):
     have_lo = False
     have_hi = False
     d = d0
-    for it in range(200):
+    for _ in range(200):
         _wrench(x_c, d, gamma, R, L, E, H, fx, fh, fw, gx, gw, panel, out)
         r = out[1] - G
         if abs(r) <= tol * G:

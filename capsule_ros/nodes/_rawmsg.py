@@ -84,7 +84,7 @@ class RawTemplate:
         if data[:2] != b'\x00\x01':
             raise ValueError('expected little-endian CDR')
         offsets = []
-        for (path, kind), pat in zip(fields, sentinels):
+        for (path, _kind), pat in zip(fields, sentinels):
             off = data.find(pat)
             if off < 0 or data.find(pat, off + 1) >= 0:
                 raise ValueError(f'cannot locate field {path} in the serialized message')

@@ -46,10 +46,29 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from ..model.params import ParameterError  # noqa: E402
-from ..sim.contract import (CLOCK, COIL_AMPLITUDE, COIL_COMMAND, COIL_DRIVER_NODE, COIL_DUTY_CYCLE,  # noqa: E402
-                            COIL_FORCE, COIL_FREQUENCY, SIMULATOR_NODE)
-from ..sim.lockstep import (CONTINUE, DEFAULT_PERIOD, DEFAULT_TIMEOUT, PERIOD_RANGE, POLICIES,  # noqa: E402
-                            TIMEOUT_RANGE, WAIT, CommandError, LockstepGate, parse_command, period_ns)
+from ..sim.contract import (  # noqa: E402
+    CLOCK,
+    COIL_AMPLITUDE,
+    COIL_COMMAND,
+    COIL_DRIVER_NODE,
+    COIL_DUTY_CYCLE,
+    COIL_FORCE,
+    COIL_FREQUENCY,
+    SIMULATOR_NODE,
+)
+from ..sim.lockstep import (  # noqa: E402
+    CONTINUE,
+    DEFAULT_PERIOD,
+    DEFAULT_TIMEOUT,
+    PERIOD_RANGE,
+    POLICIES,
+    TIMEOUT_RANGE,
+    WAIT,
+    CommandError,
+    LockstepGate,
+    parse_command,
+    period_ns,
+)
 from ..sim.refusals import Refusals  # noqa: E402
 from ..sim.wave import MAX_AMPLITUDE, MAX_FREQUENCY, NS, Wave, WaveSchedule, check_value  # noqa: E402
 
@@ -395,8 +414,8 @@ class CoilDriver(Node):
         10 kHz /clock costs this process a few hundred callbacks per second,
         not a whole core.
         """
-        from rclpy.executors import ExternalShutdownException
         from rclpy._rclpy_pybind11 import RCLError
+        from rclpy.executors import ExternalShutdownException
         while self.context.ok():
             try:
                 executor.spin_once(timeout_sec=0.1)

@@ -25,9 +25,18 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..sim.contract import (COIL_AMPLITUDE, COIL_COMMAND, COIL_DUTY_CYCLE, COIL_FREQUENCY,  # noqa: E402
-                            CONTROL_STATE, FOLD_CLIMBER_MODE, FOLD_CLIMBER_NODE, POSE, RESISTING_FORCE,
-                            STATE_NAMES)
+from ..sim.contract import (  # noqa: E402
+    COIL_AMPLITUDE,
+    COIL_COMMAND,
+    COIL_DUTY_CYCLE,
+    COIL_FREQUENCY,
+    CONTROL_STATE,
+    FOLD_CLIMBER_MODE,
+    FOLD_CLIMBER_NODE,
+    POSE,
+    RESISTING_FORCE,
+    STATE_NAMES,
+)
 from ..sim.fold_climber import ClimberSettings, FoldClimber  # noqa: E402
 
 _DOCS = {

@@ -43,8 +43,8 @@ import numpy as np
 from ..model.params import CapsuleParams
 from ..sim import scene as sc
 from ..sim.contract import FOLDS, MARKERS, STATE_NAMES, WORLD_FRAME
-from .params import declare
 from ._rawmsg import RawTemplate
+from .params import declare
 
 __all__ = ['MarkerPublisher', 'MarkerTemplate', 'RateLimiter', 'DEFAULT_RATE', 'DEFAULT_FORCE_SCALE',
            'N_TISSUE', 'fold_markers_geometry']

@@ -55,8 +55,14 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from capsule_ros.bag import (BagExistsError, BagWriteError, MessageDefinitionError, SplitBagWriter, TopicInfo,
-                             qos_profiles_yaml)
+from capsule_ros.bag import (
+    BagExistsError,
+    BagWriteError,
+    MessageDefinitionError,
+    SplitBagWriter,
+    TopicInfo,
+    qos_profiles_yaml,
+)
 from capsule_ros.bag.qos import qos_for_offers
 from capsule_ros.nodes._common import run_node, side_node
 from capsule_ros.nodes._subscriptions import message_class

@@ -51,9 +51,9 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+from ..sim.contract import CLOCK, REPLAY_NODE
 from ._common import prepare_environment, run_node
 from .params import declare, warn_unknown_overrides
-from ..sim.contract import CLOCK, REPLAY_NODE
 
 prepare_environment()
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
@@ -159,7 +159,8 @@ class Replay(Node):
             self.get_logger().warning(f'parameter topics: {", ".join(missing)} not in {self._path}')
         self._clock_pub = None
         if self._publish_clock and not self._has_clock:
-            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos_for_offers([], 'publisher', depth=self._depth))
+            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
+                                                    qos_for_offers([], 'publisher', depth=self._depth))
         self._total = sum(info.topics[n].message_count for n in self._pubs)
         self.get_logger().info(f'playing {self._path}: {self._total} messages on '
                                f'{len(self._pubs)} topics, {info.duration_ns * 1e-9:.3f} s '

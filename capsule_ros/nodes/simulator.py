@@ -28,8 +28,7 @@ import threading
 import time
 from typing import Any
 
-from ._common import (finite_float, ns_to_time, prepare_environment, process_age, run_node, side_node,
-                      stamp_ns)
+from ._common import finite_float, ns_to_time, prepare_environment, process_age, run_node, side_node
 from .params import declare, warn_unknown_overrides
 
 prepare_environment()
@@ -50,9 +49,9 @@ from ..sim import contract  # noqa: E402
 from ..sim.contract import DERIV_INDEX, EVENT_VALUES, STATE_NAMES  # noqa: E402
 from ..sim.engine import NS, Chunk, SimCore, event_name, load_map  # noqa: E402
 from ..sim.force_schedule import MAX_AHEAD_NS  # noqa: E402
-from ..sim.refusals import Refusals  # noqa: E402
 from ..sim.lockstep import DEFAULT_PERIOD, PERIOD_RANGE, check_period, period_ns  # noqa: E402
 from ..sim.pacing import POLICIES, WAIT  # noqa: E402
+from ..sim.refusals import Refusals  # noqa: E402
 from ..sim.run_settings import MAX_RATE, MIN_RATE, MIN_RTF, RANGES  # noqa: E402
 from ..sim.runner import Settings, SimRunner  # noqa: E402
 from ._rawmsg import RawTemplate, clock_ns, wrench_stamp_force_x  # noqa: E402

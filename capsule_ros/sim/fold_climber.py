@@ -20,7 +20,8 @@ The rule, in simulation time:
   (``F_x > contact_force``, it is past the crest) or no resisting contact was
   seen for a whole ``stall_window`` (it bounced off, or left the fold), return
   to cruise.  The vibro-impact gait bounces on and off the fold every period,
-  so "in contact" means "resisting contact within the last window".  With Coulomb friction a drive kept high on flat tissue would
+  so "in contact" means "resisting contact within the last window".  With Coulomb friction a drive
+  kept high on flat tissue would
   accelerate the capsule without bound, so the controller never stays raised
   longer than it needs.
 * **time going back** (the simulator was reset): start afresh, as a new controller would

@@ -36,7 +36,8 @@ from numba import njit
 from ..model.contact import fold_profile
 from ..model.params import CapsuleParams
 
-__all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'centre_of_mass', 'pitch_quaternion', 'wall_height', 'wall_samples',
+__all__ = ['COLORS', 'CapsulePose', 'Scene', 'capsule_pose', 'centre_of_mass', 'pitch_quaternion', 'wall_height',
+           'wall_samples',
            'lower_surface', 'tissue_surface', 'penetration', 'outline', 'inner_mass_centre',
            'inner_mass_box', 'inner_mass_size', 'tissue_window', 'scene']
 

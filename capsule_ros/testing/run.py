@@ -8,8 +8,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..nodegroup import NodeGroup, group_overrides
 from ..processes import NodeProcess, fresh_domain_id, param_args
-from ..sim.contract import (COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FREQUENCY, CONTROL_STATE,
-                            STATE)
+from ..sim.contract import COIL_AMPLITUDE, COIL_DRIVER_NODE, COIL_DUTY_CYCLE, COIL_FREQUENCY, CONTROL_STATE, STATE
 from ..sim.wave import check_value
 from .probe import Probe, state_dict, wait_until
 
@@ -67,8 +66,8 @@ class CapsuleRun:
         return self.group.start(name, params)
 
     def _start(self, overrides: Mapping[str, Any], rtf: float, rate: float, timeout: float) -> None:
-        from std_msgs.msg import Float64
         from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
 
         self.probe = Probe('capsule_harness', self.domain_id)
         self._states = self.probe.collect(STATE, JointState, keep=state_dict,
@@ -90,7 +89,7 @@ class CapsuleRun:
             ('amplitude', COIL_AMPLITUDE), ('frequency', COIL_FREQUENCY), ('duty_cycle', COIL_DUTY_CYCLE))}
         try:
             for pub in self._pubs.values():
-                wait_until(lambda: pub.get_subscription_count() >= 1 or self._died(), timeout,
+                wait_until(lambda pub=pub: pub.get_subscription_count() >= 1 or self._died(), timeout,
                            f'coil driver subscribing to {pub.topic_name}')
             # in lockstep time waits at t = 0 for the controller: tick 0 may have gone out before the
             # harness matched, but its control state is published again every 0.1 s
