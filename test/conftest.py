@@ -163,3 +163,30 @@ def launch(request, tmp_path):
     finally:
         for proc in reversed(procs):
             proc.stop()
+
+
+# --- the quick tier ----------------------------------------------------------------------
+#: ``scripts/run-tests --quick`` (CAPSULE_QUICK=1): every module that starts no ROS process,
+#: plus one smoke test over DDS of each node (simulator and coil driver, recorder, replay,
+#: fold_climber, a lockstep controller).  The full suite stays what CI runs.
+QUICK_MODULES = {
+    'test_architecture.py', 'test_bag_io.py', 'test_classify.py', 'test_contact.py', 'test_control.py',
+    'test_dynamics.py', 'test_equilibrium.py', 'test_foxglove_layout.py', 'test_hostile_files.py',
+    'test_lockstep_units.py', 'test_nodes_units.py', 'test_params.py', 'test_paths.py', 'test_scene.py',
+    'test_sim_pacing.py', 'test_sim_runner.py', 'test_sim_wave.py', 'test_launch_args.py',
+}
+QUICK_SMOKE = (
+    'test/test_nodes_ros.py::test_forward_motion_crosses_fold_with_contract_signs_and_units',
+    'test/test_recorder.py::test_records_every_message_with_values_schemas_and_qos',
+    'test/test_replay.py::test_record_replay_record_gives_the_same_messages',
+    'test/test_harness.py::test_fold_climber_crosses_within_the_stated_time[default.yaml-15.0]',
+    'test/test_lockstep.py::test_the_documented_lockstep_controller_runs_as_printed',
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    if not os.environ.get('CAPSULE_QUICK'):
+        return
+    keep = [i for i in items if i.path.name in QUICK_MODULES or i.nodeid in QUICK_SMOKE]
+    config.hook.pytest_deselected(items=[i for i in items if i not in keep])
+    items[:] = keep
