@@ -78,3 +78,19 @@ def test_a_plain_p_that_loses_to_the_params_file_is_said(tmp_path):
         assert 'lockstep_timeout=2.0' in out
     finally:
         proc.stop()
+
+
+def test_two_simulations_on_one_domain_are_named(tmp_path):
+    """Issue P: two simulators in /robot1 and /robot2 shared /clock silently (5,911 late edges)."""
+    domain = fresh_domain_id()
+    env = ros_env(domain)
+    procs = [start_node('simulator', ['--ros-args', '-r', f'__ns:=/robot{k}'], log_dir=tmp_path / str(k), env=env)
+             for k in (1, 2)]
+    try:
+        for k, p in enumerate(procs, 1):
+            other = 2 if k == 1 else 1
+            wait_until(lambda p=p, other=other: f'/clock has other publishers on this ROS_DOMAIN_ID '
+                       f'(/robot{other}/capsule_simulator)' in p.output(), 90, f'simulator {k} naming the other')
+    finally:
+        for p in procs:
+            p.stop()

@@ -142,6 +142,9 @@ class Simulator(Node):
         self.runner.on_startup = self._report_startup
         self.add_post_set_parameters_callback(self._applied)
         warn_unknown_overrides(self)
+        from rclpy.clock import Clock as RosClock
+        from rclpy.clock import ClockType
+        self.create_timer(1.0, self._check_other_clocks, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.runner.start()
 
     # ------------------------------------------------------------------ parameters
@@ -398,6 +401,19 @@ class Simulator(Node):
                 self.get_logger().warning(
                     f'coil/force: stamp {stamp * 1e-9:.9f} s is before the simulation time '
                     f'{self.runner.core.t_ns * 1e-9:.9f} s: applied at once ({n} late message(s) so far)')
+
+    def _check_other_clocks(self) -> None:
+        """Two simulations on one domain share /clock (absolute in the contract): name it."""
+        others = [f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                  for i in self.get_publishers_info_by_topic(self.pub_clock.topic_name)
+                  if (i.node_namespace, i.node_name) != (self.get_namespace(), self.get_name())]
+        if others:
+            names = ', '.join(sorted(others))
+            self.get_logger().warning(
+                f'{self.pub_clock.topic_name} has other publishers on this ROS_DOMAIN_ID ({names}): '
+                'two simulations on one domain share one clock and confuse each other\'s coil drivers; run each '
+                f'on its own ROS_DOMAIN_ID (or give each run its own clock: -r {self.pub_clock.topic_name}:=<ns>/clock '
+                'on every node of it)', throttle_duration_sec=10.0)
 
     # ------------------------------------------------------------------ the runner's Port
     def take_progress(self) -> int | None:
