@@ -1,8 +1,11 @@
 """ament_python package definition of capsule_ros (works with colcon and with pip)."""
+import shutil
 import sys
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.command.install_scripts import install_scripts
 
 PACKAGE = 'capsule_ros'
 #: the node executables (``ros2 run capsule_ros <name>``), see capsule_ros/sim/contract.py EXECUTABLES
@@ -12,8 +15,27 @@ NODES = ('simulator', 'coil_driver', 'recorder', 'replay', 'fold_climber')
 #: honours setup.cfg and puts the console scripts there itself
 WHEEL = any(cmd in sys.argv for cmd in ('bdist_wheel', 'editable_wheel'))
 
+
+
+class InstallScripts(install_scripts):
+    """colcon installs the console scripts into ``lib/capsule_ros`` (setup.cfg), where ``ros2 pkg
+    executables`` lists every file: the command line ``capsule-ros`` is no node, it goes to
+    ``<prefix>/bin`` (pip puts every script in ``bin`` anyway)."""
+
+    def run(self) -> None:
+        super().run()
+        target = Path(self.install_dir)
+        cli = target / 'capsule-ros'
+        if target.parts[-2:] == ('lib', PACKAGE) and cli.exists():
+            bindir = target.parent.parent / 'bin'
+            bindir.mkdir(parents=True, exist_ok=True)
+            shutil.move(str(cli), str(bindir / cli.name))
+            self.outfiles = [str(bindir / cli.name) if Path(f) == cli else f for f in self.outfiles]
+
+
 setup(
     name=PACKAGE,
+    cmdclass={'install_scripts': InstallScripts},
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[

@@ -59,6 +59,9 @@ def test_colcon_build_installs_executables_and_index(workspace):
         assert os.access(path, os.X_OK)
         text = path.read_text()  # a setuptools entry script for this console_scripts entry
         assert f"'console_scripts', '{exe}'" in text or f'capsule_ros.nodes.{exe}' in text
+    # the command line is no node: not in lib/capsule_ros (ros2 pkg executables lists that), in bin
+    assert not (lib / 'capsule-ros').exists(), sorted(p.name for p in lib.iterdir())
+    assert (install / 'capsule_ros' / 'bin' / 'capsule-ros').is_file()
     share = install / 'capsule_ros' / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'capsule_ros').is_file()
     assert (share / 'capsule_ros' / 'package.xml').is_file()
