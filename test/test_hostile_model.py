@@ -35,8 +35,10 @@ from capsule_ros.model.params import (
 from capsule_ros.model.resistance import COLUMNS, influence_range
 
 SPECS = {s.name: s for s in PARAMETER_SPECS}
-#: per-example wall-clock bound [s]: a map of 400 nodes takes < 1 s when it converges
-CASE_SECONDS = 20
+#: per-example wall-clock bound [s]: a hang guard, not a speed check (a map of 400 nodes takes < 1 s
+#: when it converges, but the whole map of a 0.1 m wide fold took 6 s quiet here and more than 20 s
+#: beside two busy loops and the rest of the suite)
+CASE_SECONDS = 120
 
 
 

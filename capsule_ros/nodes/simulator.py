@@ -22,6 +22,7 @@ Services ``~/pause`` (SetBool), ``~/step`` and ``~/reset`` (Trigger).  See docs/
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import threading
@@ -373,13 +374,14 @@ class Simulator(Node):
             self._refuse_force('form', f'a message of {len(data)} bytes: not a WrenchStamped')
             return
         if sec < 0 or nsec >= NS:   # a malformed time, not a time far ahead
-            self._refuse_force('stamp', f'header.stamp sec = {sec}, nanosec = {nsec}: not a time '
-                               '(sec >= 0 and nanosec < 1e9)')
+            self._refuse_force('sec' if sec < 0 else 'nanosec', f'header.stamp sec = {sec}, nanosec = {nsec}: '
+                               'not a time (sec >= 0 and nanosec < 1e9)')
             return
         stamp = sec * NS + nsec
         value = fx if fx == fx and abs(fx) <= 1e3 else None   # NaN, inf and |F_e| > 1000 N refused
-        if value is None:
-            self._refuse_force('value', f'force.x = {fx!r} N (stamp {stamp * 1e-9:.9f} s): must be '
+        if value is None:   # each kind named at once: NaN, infinite, too large
+            kind = 'nan' if fx != fx else 'inf' if math.isinf(fx) else 'range'
+            self._refuse_force(kind, f'force.x = {fx!r} N (stamp {stamp * 1e-9:.9f} s): must be '
                                'finite, |F_e| <= 1000 N')
             return
         status = self.runner.receive_force(stamp, value)
