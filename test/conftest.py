@@ -173,7 +173,8 @@ QUICK_MODULES = {
     'test_architecture.py', 'test_bag_io.py', 'test_classify.py', 'test_contact.py', 'test_control.py',
     'test_dynamics.py', 'test_equilibrium.py', 'test_foxglove_layout.py', 'test_hostile_files.py',
     'test_lockstep_units.py', 'test_nodes_units.py', 'test_params.py', 'test_paths.py', 'test_scene.py',
-    'test_sim_pacing.py', 'test_sim_runner.py', 'test_sim_wave.py', 'test_launch_args.py',
+    'test_sim_pacing.py', 'test_sim_runner.py', 'test_sim_wave.py', 'test_launch_args.py', 'test_sweep.py',
+    'test_bag_hostile.py', 'test_cli_refusals.py', 'test_fuzz_surfaces.py', 'test_hostile_model.py', 'test_render.py',
 }
 QUICK_SMOKE = (
     'test/test_nodes_ros.py::test_forward_motion_crosses_fold_with_contract_signs_and_units',

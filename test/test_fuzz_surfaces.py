@@ -6,6 +6,7 @@ accepted is what the contract allows.
 from __future__ import annotations
 
 import math
+import os
 import struct
 
 import yaml
@@ -19,7 +20,7 @@ from capsule_ros.sim.lockstep import CommandError, LockstepGate, parse_command
 from capsule_ros.sim.wave import Wave, WaveSchedule
 
 MS = 1_000_000
-SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
+SETTINGS = settings(max_examples=60 if os.environ.get('CAPSULE_QUICK') else 300, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
 # --------------------------------------------------------------------------- resume rows

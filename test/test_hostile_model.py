@@ -12,6 +12,7 @@ they are what made the ranges tighter (see ``model/params.py``).
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -35,6 +36,8 @@ from capsule_ros.model.params import (
 from capsule_ros.model.resistance import COLUMNS, influence_range
 
 SPECS = {s.name: s for s in PARAMETER_SPECS}
+#: the quick tier (scripts/run-tests --quick) draws fewer examples
+QUICK_TIER = bool(os.environ.get('CAPSULE_QUICK'))
 #: per-example wall-clock bound [s]: a hang guard, not a speed check (a map of 400 nodes takes < 1 s
 #: when it converges, but the whole map of a 0.1 m wide fold took 6 s quiet here and more than 20 s
 #: beside two busy loops and the rest of the suite)
@@ -91,7 +94,7 @@ def valid_params(draw) -> dict:
 TABLE1_KWARGS = {s.attr: getattr(TABLE1, s.attr) for s in PARAMETER_SPECS} | {'folds': TABLE1.folds}
 
 
-FUZZ = settings(deadline=None, derandomize=True, max_examples=60, database=None,
+FUZZ = settings(deadline=None, derandomize=True, max_examples=15 if QUICK_TIER else 60, database=None,
                 phases=[Phase.explicit, Phase.generate],   # no shrinking: each try costs a map
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.data_too_large])
