@@ -19,7 +19,6 @@ import argparse
 import os
 import platform
 import re
-import subprocess
 import sys
 import tempfile
 import threading
@@ -37,21 +36,7 @@ STATS = re.compile(r'published (\d+) ticks, t = ([\d.]+) s in ([\d.]+) s wall \(
                    r'.*control states: (\d+)')
 NS = 1_000_000_000
 
-
-class Busy:
-    """Two CPU-bound processes while the context is open."""
-
-    def __init__(self, n: int = 2) -> None:
-        self.n, self.procs = n, []
-
-    def __enter__(self) -> 'Busy':
-        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(self.n)]
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for p in self.procs:
-            p.kill()
-            p.wait()
+from capsule_ros.testing.load import BusyLoops as Busy  # noqa: E402 - after sys.path above
 
 
 class Latency:

@@ -83,22 +83,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-class Busy:
-    """Two CPU-bound processes (``python -c 'while True: pass'``) while the context is open."""
-
-    def __init__(self, n: int = 2) -> None:
-        self.n = n
-        self.procs: list[subprocess.Popen] = []
-
-    def __enter__(self) -> 'Busy':
-        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(self.n)]
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for p in self.procs:
-            p.kill()
-        for p in self.procs:
-            p.wait()
+from capsule_ros.testing.load import BusyLoops as Busy  # noqa: E402 - after the environment above
 
 
 def sim_stats(log: Path) -> dict[str, object]:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -37,14 +36,9 @@ TICK_TOPICS = ['/' + t.lstrip('/') for t in contract.TICK_TOPICS]
 @pytest.fixture
 def busy():
     """Two CPU-bound processes for the length of the test."""
-    procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(2)]
-    try:
-        yield procs
-    finally:
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.wait()
+    from capsule_ros.testing.load import BusyLoops
+    with BusyLoops(2) as load:
+        yield load.procs
 
 
 def _bag_by_topic(path: Path) -> dict[str, list[tuple[int, int]]]:
