@@ -137,3 +137,73 @@ def test_any_sequence_of_answers_moves_the_pending_instant_only_forward_one_at_a
         assert status in ('taken', 'repeated', 'not_pending')
         assert gate.pending_ns == (before + 10 * MS if status == 'taken' else before)
         assert (status == 'taken') == (stamp == before)
+
+
+# --------------------------------------------------------------------------- the live bridge's slow clients
+def _ws_frame(opcode: int, payload: bytes) -> bytes:
+    n = len(payload)
+    head = bytes([0x80 | opcode]) + (bytes([n]) if n < 126 else bytes([126]) + n.to_bytes(2, 'big'))
+    return head + payload
+
+
+class _Relay:
+    def __init__(self, limit: int) -> None:
+        self.limit, self.dropped, self.warnings = limit, 0, []
+
+    def warn(self, text: str) -> None:
+        self.warnings.append(text)
+
+
+class _Client:
+    def __init__(self) -> None:
+        self.out = bytearray()
+
+    def get_extra_info(self, name):
+        return ('127.0.0.1', 5) if name == 'peername' else None
+
+    def write(self, data: bytes) -> None:
+        self.out += data
+
+
+FRAMES = st.lists(st.tuples(st.booleans(), st.integers(0, 2000)), min_size=1, max_size=40)
+
+
+@SETTINGS
+@given(FRAMES, st.integers(8000, 20000), st.lists(st.integers(1, 2000), max_size=30), st.booleans())
+def test_a_slow_client_costs_at_most_its_byte_limit_and_control_frames_are_never_dropped(
+        frames, limit, cuts, reads):
+    """The bridge's per-client outbox (issue O: a backlog bounded by count took 3.18 GB): whatever
+    the server sends, in whatever pieces (each smaller than the limit, as socket reads are), a
+    client that does not read holds at most its limit of message data plus one message, control
+    frames all arrive, what arrives keeps its order, and a client that reads loses nothing."""
+    from capsule_ros.live.foxglove_bridge import _Relayed
+    sent = [_ws_frame(0x2, (b'\x01' if data else b'\x02') + k.to_bytes(2, 'big') + bytes(size))
+            for k, (data, size) in enumerate(frames)]
+    stream = b'HTTP/1.1 101 Switching Protocols\r\n\r\n' + b''.join(sent)
+    relay, client = _Relay(limit), _Client()
+    conn = _Relayed(relay, client)
+    conn.writable = reads
+    pos, cuts = 0, cuts or [2000]
+    while pos < len(stream):
+        cut = cuts[len(client.out) % len(cuts)] if reads else cuts[pos % len(cuts)]
+        conn.from_server(stream[pos:pos + cut])
+        pos += cut
+        biggest = max((len(f) for _, f in conn.data), default=0)
+        assert conn.data_bytes <= limit + biggest
+    conn.flush(everything=True)
+    got = bytes(client.out)
+    assert got.startswith(b'HTTP/1.1 101')
+    body = got[got.index(b'\r\n\r\n') + 4:]
+    received, i = [], 0
+    while i < len(body):   # split what the client got back into frames
+        n, head = body[i + 1] & 0x7F, 2
+        if n == 126:
+            n, head = int.from_bytes(body[i + 2:i + 4], 'big'), 4
+        received.append(body[i:i + head + n])
+        i += head + n
+    positions = [sent.index(f) for f in received]
+    assert positions == sorted(positions), 'the frames arrived out of order'
+    control = [f for f, (data, _) in zip(sent, frames) if not data]
+    assert all(f in received for f in control), 'a control frame was dropped'
+    if reads:
+        assert received == sent, 'a client that reads lost frames'
