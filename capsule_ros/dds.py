@@ -10,7 +10,7 @@ import os
 import tempfile
 from typing import Iterator
 
-__all__ = ['FASTDDS_PROFILE', 'PROFILE_VARS', 'fastdds_profile']
+__all__ = ['FASTDDS_PROFILE', 'PROFILE_VARS', 'fastdds_profile', 'clean_stale_shm']
 
 #: Fast DDS profile of every capsule_ros participant (unless the user gives one with
 #: ``FASTRTPS_DEFAULT_PROFILES_FILE``).  Reliable writers send a heartbeat ("what I sent so far")
@@ -53,3 +53,47 @@ def fastdds_profile() -> Iterator[str | None]:
         os.environ.pop(PROFILE_VARS[0], None)
         with contextlib.suppress(OSError):
             os.unlink(path)
+
+
+def clean_stale_shm(directory: str = '/dev/shm', min_age: float = 30.0) -> list[str]:
+    """Remove Fast DDS shared-memory files no process uses any more; the names removed.
+
+    A participant killed with SIGKILL leaves its shared-memory segment (``fastrtps_<hash>``, and
+    its ``_el`` lock) behind, and the port's named semaphore (``sem.fastrtps_port<N>_mutex``),
+    possibly held; one killed while creating a segment leaves a 1-byte file, and a new
+    participant that opens that port hangs in its constructor (seen here: a simulator that never
+    published anything).  eProsima's remedy is ``fastdds shm clean``, which the PyPI wheels lack.
+    A file is removed only when no process maps it or holds it open (``/proc/*/maps``,
+    ``/proc/*/fd``) and it is older than ``min_age`` seconds (a participant creating one now is
+    left alone).
+    """
+    import time
+    try:
+        names = [n for n in os.listdir(directory) if n.startswith(('fastrtps_', 'sem.fastrtps_'))]
+    except OSError:
+        return []
+    if not names:
+        return []
+    used: set[str] = set()
+    for pid in (p for p in os.listdir('/proc') if p.isdigit()):
+        try:
+            with open(f'/proc/{pid}/maps') as fh:
+                used.update(line.rsplit('/', 1)[-1].strip() for line in fh if 'fastrtps_' in line)
+            for fd in os.listdir(f'/proc/{pid}/fd'):
+                target = os.readlink(f'/proc/{pid}/fd/{fd}')
+                if 'fastrtps_' in target:
+                    used.add(target.rsplit('/', 1)[-1])
+        except OSError:
+            continue
+    removed = []
+    now = time.time()
+    for name in names:
+        path = os.path.join(directory, name)
+        try:
+            if name in used or now - os.stat(path).st_mtime < min_age:
+                continue
+            os.unlink(path)
+            removed.append(name)
+        except OSError:
+            continue
+    return removed

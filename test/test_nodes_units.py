@@ -277,3 +277,24 @@ def test_helper_nodes_take_the_users_topic_remaps_but_not_the_node_name():
     assert remap_rules(argv, 'capsule_simulator') == ['capsule_recorder/progress:=/rec1/progress',
                                                        'coil/force:=/x/force']
     assert remap_rules(['prog'], 'x') == []
+
+
+def test_stale_fast_dds_shared_memory_is_cleaned_but_what_is_in_use_or_new_is_kept(tmp_path):
+    """Files of killed participants made new ones hang (a 1-byte segment, a held port mutex): the
+    test command removes the ones no process maps or holds open, and older than 30 s."""
+    import os
+    import time
+
+    from capsule_ros.dds import clean_stale_shm
+    old, new, held, other = (tmp_path / n for n in ('fastrtps_0123abcd', 'sem.fastrtps_port7411_mutex',
+                                                      'fastrtps_feedbeef_el', 'not_dds'))
+    for p in (old, new, held, other):
+        p.write_bytes(b'x')
+    past = time.time() - 3600
+    for p in (old, held, other):
+        os.utime(p, (past, past))
+    with open(held) as fh:   # held open by this process: in use
+        removed = clean_stale_shm(str(tmp_path))
+        assert fh
+    assert removed == [old.name]
+    assert not old.exists() and new.exists() and held.exists() and other.exists()
