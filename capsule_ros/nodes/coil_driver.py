@@ -214,9 +214,7 @@ class CoilDriver(Node):
         if self._applying_command:
             return   # a lockstep answer: switched at its control instant by _on_command
         if names & {'amplitude', 'frequency', 'duty_cycle', 'enabled'}:
-            g = self.get_parameter
-            wave = Wave(float(g('amplitude').value), float(g('frequency').value),
-                        float(g('duty_cycle').value), bool(g('enabled').value))
+            wave = self._current_wave()
             self.schedule.request(wave)
             self.get_logger().info(f'excitation change requested: {wave} (from the next period start)')
         if 'lookahead' in names:
@@ -227,6 +225,7 @@ class CoilDriver(Node):
             self.schedule.hold_interval_ns = round(float(self.get_parameter('hold_interval').value) * NS)
 
     def _current_wave(self) -> Wave:
+        """The wave of the parameters in force."""
         g = self.get_parameter
         return Wave(float(g('amplitude').value), float(g('frequency').value),
                     float(g('duty_cycle').value), bool(g('enabled').value))
