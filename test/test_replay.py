@@ -146,12 +146,17 @@ def test_record_replay_record_gives_the_same_messages(tmp_path, probe, procs):
     assert {t: len(v) for t, v in b.items()} == {t: n for t in topics}
     for t in topics:
         assert b[t] == a[t], f'{t}: replayed bytes differ'
-    # timing: the replayed spacing follows the recording (loosely: scheduling jitter)
+    # timing: the replayed spacing follows the recording.  The median interval, not the span: a
+    # receiver stalled once (scheduling) shifts the span of a recording by the stall (0.72 s
+    # recorded against 0.40 s replayed in one CI run), not the typical interval; a replay that
+    # ignored the timing would put its messages a fraction of a millisecond apart
+    import numpy as np
+
     from capsule_ros.bag import read_raw_messages
-    ta = [m.log_time_ns for m in read_raw_messages(first, '/rt/float')]
-    tb = [m.log_time_ns for m in read_raw_messages(second, '/rt/float')]
-    span_a, span_b = (ta[-1] - ta[0]) * 1e-9, (tb[-1] - tb[0]) * 1e-9
-    assert 0.7 * span_a < span_b < 1.5 * span_a + 0.2, (span_a, span_b)
+    ta = np.diff([m.log_time_ns for m in read_raw_messages(first, '/rt/float')]) * 1e-9
+    tb = np.diff([m.log_time_ns for m in read_raw_messages(second, '/rt/float')]) * 1e-9
+    med_a, med_b = float(np.median(ta)), float(np.median(tb))
+    assert 0.5 * med_a < med_b < 2.0 * med_a, (med_a, med_b)
 
 
 # ------------------------------------------------------------------ rate and synthesized clock
