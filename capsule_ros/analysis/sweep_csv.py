@@ -27,7 +27,7 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from ..model.params import ParameterError
 from .export import append_row, write_atomic, write_csv
@@ -133,14 +133,18 @@ class SweepCSV:
     """Rows keyed by the values of ``key_columns`` (floats), appended as they come.
 
     Constructing it only reads: with ``resume`` and an existing file, the settings
-    must equal ``settings`` (else :class:`ParameterError`) and its rows are kept.
+    must equal ``settings`` (else :class:`ParameterError`) and its rows are kept, each error-free
+    one checked by ``check(row, key_columns)`` (default :func:`check_row`, a critical-force row's
+    cells; another sweep passes its own).
     :meth:`open` then starts writing: appending to the resumed file, or a new file
     (an existing one replaced).
     """
 
     def __init__(self, path: str | Path, header: Sequence[str], key_columns: Sequence[str],
-                 settings: Mapping[str, Any], resume: bool = False) -> None:
+                 settings: Mapping[str, Any], resume: bool = False,
+                 check: Callable[[Mapping[str, str], Sequence[str]], str | None] = check_row) -> None:
         self.path = Path(path)
+        self.check = check        # why a resumed error-free row's cells are not the sweep's (None: they are)
         self.header = list(header)
         self.key_columns = list(key_columns)
         self.settings = _plain(dict(settings))
@@ -201,7 +205,7 @@ class SweepCSV:
                 n = len(row.get(None) or ()) + sum(v is not None for k, v in row.items() if k is not None)
                 why = f'{n} cells, not {len(self.header)}'
             else:
-                why = check_row(row, self.key_columns)
+                why = self.check(row, self.key_columns)
             if why:
                 self._bad[key] = f'{self._where[key]}: {why}; the point runs again'
                 del self.rows[key]
