@@ -23,6 +23,9 @@ _UNITS = {
     'tissue.thickness': (1e3, 'tissue thickness H [mm]'),
     'tissue.young_modulus': (1e-3, "Young's modulus E [kPa]"),
     'tissue.friction': (1.0, 'friction coefficient mu [-]'),
+    'amplitude': (1e3, 'drive amplitude $P_d$ [mN]'),      # the coil driver's names (speed/energy maps)
+    'frequency': (1.0, 'drive frequency 1/T [Hz]'),
+    'duty_cycle': (1.0, 'duty cycle D [-]'),
 }
 
 
