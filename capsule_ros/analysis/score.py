@@ -37,7 +37,7 @@ from ..sim.contract import FRONT_IMPACT_START, REAR_IMPACT_START, STATE
 from .motion import AnalysisError, fold_crossings
 
 __all__ = ['SCORE_KEYS', 'Score', 'score_series', 'score_recording', 'drive_work', 'peak_pressure',
-           'fold_arrivals', 'format_score', 'finish_line', 'GRID_POINTS']
+           'pressure_per_sample', 'fold_arrivals', 'format_score', 'finish_line', 'GRID_POINTS']
 
 #: key -> (unit, meaning) of every score, in the order printed
 SCORE_KEYS: dict[str, tuple[str, str]] = {
@@ -154,9 +154,53 @@ def drive_work(t: np.ndarray, x_m: np.ndarray, v_m: np.ndarray, coil_t: np.ndarr
     return float(np.sum(force * np.diff(xs)))
 
 
+def pressure_per_sample(params: CapsuleParams, x_c: np.ndarray, delta_max: np.ndarray,
+                        gamma: np.ndarray, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The largest tissue stress of eqs. (5)-(6) over the contact at each sample, on the grid.
+
+    The grid of :data:`GRID_POINTS` points across the shell plus the sphere bottoms and the
+    fold crests (no refinement: :func:`peak_pressure` refines around the best sample's point).
+
+    Args:
+        params: the run's parameters (geometry, tissue, folds).
+        x_c, delta_max, gamma: the capsule's pose at each sample.
+        chunk: samples evaluated together.
+
+    Returns:
+        ``(sigma [Pa], x [m])`` per sample: the grid's largest stress and where it is
+        (``0`` and the shell's first grid point when there is no contact).
+    """
+    from ..model.contact import tissue_stress
+    from ..sim.scene import capsule_pose, lower_surface, wall_height
+
+    x_c, delta_max, gamma = (np.asarray(a, float) for a in (x_c, delta_max, gamma))
+    crests = np.array([f.x_b for f in params.folds], dtype=float)
+    R, L = params.R, params.L
+    span = np.linspace(0.0, 1.0, GRID_POINTS)
+    sig_out, x_out = np.zeros(x_c.size), np.zeros(x_c.size)
+    for a in range(0, x_c.size, chunk):
+        b = min(a + chunk, x_c.size)
+        tx, hx = x_c[a:b] - L * np.cos(gamma[a:b]), x_c[a:b]
+        lo, hi = np.minimum(tx, hx) - R, np.maximum(tx, hx) + R
+        xs = np.concatenate([lo[:, None] + (hi - lo)[:, None] * span[None, :], tx[:, None], hx[:, None],
+                             np.broadcast_to(crests, (b - a, crests.size))], axis=1)
+        low = np.empty_like(xs)
+        for i in range(b - a):
+            low[i] = lower_surface(capsule_pose(params, x_c[a + i], delta_max[a + i], gamma[a + i]), xs[i])
+        f = wall_height(params, xs)
+        delta = np.where(np.isfinite(low), np.maximum(f - low, 0.0), 0.0)
+        sig = tissue_stress(delta, f, params)
+        j = np.argmax(sig, axis=1)
+        rows = np.arange(b - a)
+        sig_out[a:b], x_out[a:b] = sig[rows, j], xs[rows, j]
+    return sig_out, x_out
+
+
 def peak_pressure(params: CapsuleParams, x_c: np.ndarray, delta_max: np.ndarray,
                   gamma: np.ndarray, chunk: int = 256) -> tuple[float, int, float]:
     """The largest tissue stress of eqs. (5)-(6) over the samples and the contact.
+
+    :func:`pressure_per_sample` at every sample, then refined around the best sample's point.
 
     Args:
         params: the run's parameters (geometry, tissue, folds).
@@ -173,37 +217,23 @@ def peak_pressure(params: CapsuleParams, x_c: np.ndarray, delta_max: np.ndarray,
     from ..sim.scene import capsule_pose, lower_surface, wall_height
 
     x_c, delta_max, gamma = (np.asarray(a, float) for a in (x_c, delta_max, gamma))
-    crests = np.array([f.x_b for f in params.folds], dtype=float)
-    R, L = params.R, params.L
-    span = np.linspace(0.0, 1.0, GRID_POINTS)
     best = (0.0, -1, math.nan)
+    if x_c.size:
+        sig, xs = pressure_per_sample(params, x_c, delta_max, gamma, chunk)
+        i = int(np.argmax(sig))
+        if sig[i] > 0.0:
+            best = (float(sig[i]), i, float(xs[i]))
+    if best[1] < 0:
+        return best
 
     def sigma(pose, x):
         low, f = lower_surface(pose, x), wall_height(params, x)
         return tissue_stress(np.where(np.isfinite(low), np.maximum(f - low, 0.0), 0.0), f, params)
 
-    for a in range(0, x_c.size, chunk):
-        b = min(a + chunk, x_c.size)
-        tx, hx = x_c[a:b] - L * np.cos(gamma[a:b]), x_c[a:b]
-        lo, hi = np.minimum(tx, hx) - R, np.maximum(tx, hx) + R
-        xs = np.concatenate([lo[:, None] + (hi - lo)[:, None] * span[None, :], tx[:, None], hx[:, None],
-                             np.broadcast_to(crests, (b - a, crests.size))], axis=1)
-        low = np.empty_like(xs)
-        for i in range(b - a):
-            low[i] = lower_surface(capsule_pose(params, x_c[a + i], delta_max[a + i], gamma[a + i]), xs[i])
-        f = wall_height(params, xs)
-        delta = np.where(np.isfinite(low), np.maximum(f - low, 0.0), 0.0)
-        sig = tissue_stress(delta, f, params)
-        k = int(np.argmax(sig))
-        i, j = divmod(k, sig.shape[1])
-        if sig[i, j] > best[0]:
-            best = (float(sig[i, j]), a + i, float(xs[i, j]))
-    if best[1] < 0:
-        return best
     # refine around the best point (the grid step either side; the candidates are exact already)
     i = best[1]
     pose = capsule_pose(params, x_c[i], delta_max[i], gamma[i])
-    step = (2.0 * R + L) / (GRID_POINTS - 1)
+    step = (2.0 * params.R + params.L) / (GRID_POINTS - 1)
     res = minimize_scalar(lambda x: -float(sigma(pose, np.array([x]))[0]),
                           bounds=(best[2] - step, best[2] + step), method='bounded',
                           options={'xatol': 1e-9})
