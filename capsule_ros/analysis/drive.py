@@ -1,0 +1,331 @@
+"""One open-loop drive of eq. (28), run from rest until the capsule crosses the last fold.
+
+The evaluator of ``capsule-ros optimize`` (and of the drive maps): a :class:`Drive` (the coil
+driver's ``amplitude``, ``frequency``, ``duty_cycle``) is run on the quasi-static resistance map
+of the parameters from rest at ``x0`` until the tail tip passes the far edge of the LAST fold
+(the rule of :mod:`capsule_ros.model.folds`) or until ``time_limit_s`` of simulation time; the
+:class:`DriveOutcome` holds the scores of :mod:`capsule_ros.analysis.score` of that run, each by
+its one definition there:
+
+* the crossing is tested at every sample (:data:`SAMPLES_PER_PERIOD` per period and the falling
+  edges); ``time_s`` is the first sample past the crossing position, so it is known to one sample
+  spacing, ``T / SAMPLES_PER_PERIOD`` (2 ms at 25 Hz); the run stops there;
+* ``energy_J`` is :func:`~capsule_ros.analysis.score.drive_work` of the samples and the edges of
+  eq. (28) (every edge is a sample, so the step-function integral is exact);
+* ``cost_of_transport``, ``mean_speed_m_s``, ``distance_m``, ``impacts`` as :data:`SCORE_KEYS`;
+* ``peak_pressure_Pa`` and ``peak_resisting_force_N``: on a quasi-static map the pose
+  ``(delta_max, gamma)`` and ``F_x`` are functions of ``x_c`` alone, so their largest values over
+  a run are their largest over the interval of ``x_c`` it visited (the samples' least and
+  greatest ``x_c``).  The stress of each map node is tabulated once per evaluator by
+  :func:`~capsule_ros.analysis.score.pressure_per_sample` (the rule ``score.peak_pressure``
+  uses); the peak of a run is :func:`~capsule_ros.analysis.score.peak_pressure` of the best
+  node inside the interval and the two interval ends (the same grid and refinement).  ``F_x``
+  is linear between nodes, so its extreme over the interval is at a node or an end (exact).
+  Both are the supremum over the continuous path, which a score of the same run's samples
+  approaches from below (``test/test_drive.py`` shows the two agree).
+
+A consequence worth knowing: every drive that crosses a fold from rest visits every pose on the
+way, so its ``peak_pressure_Pa`` is the same for all crossing drives of one course (the model is
+quasi-static); the objective only separates runs that stop at different places.
+
+The integrator is :class:`~capsule_ros.model.dynamics.Dynamics` with the Sec. 3.3
+continuation's tolerances (:class:`~capsule_ros.analysis.continuation.ContinuationSettings`), so
+a drive and a continuation step of the same ``P_d`` are integrated alike.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..model.excitation import Excitation, check_excitation, forcing_periods
+from ..model.folds import crossed_position, fold_crossed
+from ..model.params import CapsuleParams, ParameterError
+from ..sim.wave import DRIVER_LIMITS
+from ..validation import finite_float
+from .continuation import MAX_PERIODS, ContinuationSettings
+from .score import drive_work, peak_pressure, pressure_per_sample
+
+__all__ = ['DRIVE_NAMES', 'Drive', 'DriveOutcome', 'DriveEvaluator', 'run_drive',
+           'paper_time_limit', 'check_time_limit', 'PAPER_PERIODS', 'SAMPLES_PER_PERIOD',
+           'CHUNK_PERIODS']
+
+#: the coil driver's names of eq. (28)'s parameters, SI (N, Hz, -)
+DRIVE_NAMES = ('amplitude', 'frequency', 'duty_cycle')
+#: the paper's run length per value of P_d (Sec. 3.3): the default time limit is this many periods
+PAPER_PERIODS = 300
+#: samples per excitation period (besides the falling edges): the resolution of ``time_s``
+SAMPLES_PER_PERIOD = 20
+#: periods per integrator call: the run stops at the end of the call in which it crossed
+CHUNK_PERIODS = 10
+#: evaluators kept by :func:`run_drive` (each holds its map and its stress table)
+_CACHE_SIZE = 4
+
+
+@dataclass(frozen=True)
+class Drive:
+    """An open-loop drive of eq. (28) within the coil driver's limits (``sim/wave.DRIVER_LIMITS``).
+
+    Raises:
+        ParameterError: a value that is not a finite number in its range (naming it).
+    """
+
+    amplitude: float      #: P_d [N]
+    frequency: float      #: 1/T [Hz]
+    duty_cycle: float     #: D in (0, 1)
+
+    def __post_init__(self) -> None:
+        for name in DRIVE_NAMES:
+            object.__setattr__(self, name, check_excitation(name, getattr(self, name), DRIVER_LIMITS))
+
+    @property
+    def excitation(self) -> Excitation:
+        """The drive as eq. (28)."""
+        return Excitation(self.amplitude, self.frequency, self.duty_cycle)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> 'Drive':
+        """The drive of ``{'amplitude': .., 'frequency': .., 'duty_cycle': ..}``.
+
+        Raises:
+            ParameterError: a name missing or unknown, or a value out of range.
+        """
+        missing = [n for n in DRIVE_NAMES if n not in values]
+        extra = sorted(set(values) - set(DRIVE_NAMES))
+        if missing or extra:
+            raise ParameterError(f'a drive needs exactly {", ".join(DRIVE_NAMES)}'
+                                 + (f'; missing {", ".join(missing)}' if missing else '')
+                                 + (f'; unknown {", ".join(extra)}' if extra else ''))
+        return cls(**{n: values[n] for n in DRIVE_NAMES})
+
+
+@dataclass(frozen=True)
+class DriveOutcome:
+    """The scores of one drive's run (keys and units of ``score.SCORE_KEYS``)."""
+
+    drive: Drive
+    crossed: bool                 #: the tail tip passed the far edge of the LAST fold before the limit
+    time_s: float | None          #: simulation time of that crossing (None: not crossed)
+    duration_s: float             #: simulated time of the run (the crossing time or the limit)
+    distance_m: float             #: x_c at the end minus x_c at the start
+    mean_speed_m_s: float         #: distance_m / duration_s
+    energy_J: float               #: work of the drive on the inner mass, int F_e v_m dt
+    cost_of_transport: float | None   #: energy_J / (G distance_m) (None when distance_m <= 0)
+    peak_pressure_Pa: float       #: largest tissue stress sigma, eqs. (5)-(6)
+    peak_resisting_force_N: float     #: largest -F_x (eq. 25), >= 0
+    impacts: int                  #: impacts of the inner mass on either constraint
+    x_c_min_m: float = math.nan   #: least x_c of the run's samples
+    x_c_max_m: float = math.nan   #: greatest x_c of the run's samples
+    #: the run's samples (``t, x_m, v_m, x_c, v_c``) when asked for (``series=True``), else None
+    series: dict[str, np.ndarray] | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The outcome as plain values (the drive's three names first; no series)."""
+        out: dict[str, Any] = {n: getattr(self.drive, n) for n in DRIVE_NAMES}
+        out.update({f.name: getattr(self, f.name) for f in fields(self)
+                    if f.name not in ('drive', 'series')})
+        return out
+
+
+def paper_time_limit(frequency: float) -> float:
+    """The paper's run length, :data:`PAPER_PERIODS` periods of ``frequency`` [s]."""
+    return PAPER_PERIODS / frequency
+
+
+def check_time_limit(time_limit_s: object, frequency: float) -> float:
+    """``time_limit_s`` as a float if it is a positive finite number of at most
+    :data:`~capsule_ros.analysis.continuation.MAX_PERIODS` periods of ``frequency``.
+
+    Raises:
+        ParameterError: naming the limit and what is wrong.
+    """
+    v = finite_float(time_limit_s)
+    if isinstance(time_limit_s, bool) or v is None or not v > 0:
+        raise ParameterError(f'time limit must be a positive number of seconds, got {time_limit_s!r}')
+    if v * frequency > MAX_PERIODS:
+        raise ParameterError(f'time limit {v:g} s is {v * frequency:.6g} periods at {frequency:g} Hz, '
+                             f'above the limit of {MAX_PERIODS} periods for one run')
+    return v
+
+
+class DriveEvaluator:
+    """Runs drives on one parameter set: its map, integrator and stress table, built once.
+
+    Args:
+        params: the capsule, tissue and folds (at least one fold ahead of ``x0``).
+        rmap: its resistance map (None: :func:`capsule_ros.mapcache.load_or_build`, model G).
+        x0: the head-centre position at rest at t = 0 [m] (a course's ``initial_position``).
+        rtol, atol: the integrator's tolerances (default: the Sec. 3.3 continuation's).
+
+    Raises:
+        ParameterError: no fold, or every fold already behind ``x0``.
+    """
+
+    def __init__(self, params: CapsuleParams, rmap=None, *, x0: float = 0.0,
+                 rtol: float = ContinuationSettings.rtol, atol: float = ContinuationSettings.atol) -> None:
+        from ..mapcache import load_or_build
+        from ..model.dynamics import Dynamics, EventKind
+
+        x = finite_float(x0)
+        if isinstance(x0, bool) or x is None:
+            raise ParameterError(f'x0 must be a finite number, got {x0!r}')
+        if not params.folds:
+            raise ParameterError('the parameters have no fold to cross')
+        self.params = params
+        self.x0 = x
+        #: the fold crossed last: the one whose crossing position is farthest
+        self.last_fold = max(params.folds, key=lambda f: crossed_position(params, f))
+        self.x_cross = crossed_position(params, self.last_fold)
+        if fold_crossed(params, self.last_fold, x):
+            raise ParameterError(f'x0 = {x!r} m is past every fold: nothing to cross')
+        self.rmap = rmap if rmap is not None else load_or_build(params, model='G')
+        self.dyn = Dynamics(params, self.rmap, rtol=rtol, atol=atol)
+        self._impact_kinds = np.array([int(EventKind.FRONT_IMPACT_START),
+                                       int(EventKind.REAR_IMPACT_START)])
+        self._node_sigma: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ the path's extremes
+    def node_pressure(self) -> np.ndarray:
+        """Tissue stress [Pa] at each map node (``score.pressure_per_sample``; built on first use)."""
+        if self._node_sigma is None:
+            m = self.rmap
+            self._node_sigma, _ = pressure_per_sample(self.params, m.x, m.delta_max, m.gamma)
+        return self._node_sigma
+
+    def _candidates(self, lo: float, hi: float, values: np.ndarray) -> np.ndarray:
+        """``x_c`` of the two ends and of the node of ``values``' maximum inside ``[lo, hi]``."""
+        x = self.rmap.x
+        inside = np.flatnonzero((x >= lo) & (x <= hi))
+        pts = [lo, hi]
+        if inside.size:
+            pts.append(float(x[inside[int(np.argmax(values[inside]))]]))
+        return np.array(pts)
+
+    def peak_pressure_between(self, lo: float, hi: float) -> float:
+        """Largest tissue stress [Pa] of a path visiting ``lo <= x_c <= hi``.
+
+        ``score.peak_pressure`` of the interval's ends and of its best node (by
+        :meth:`node_pressure`).
+        """
+        xs = self._candidates(lo, hi, self.node_pressure())
+        m = self.rmap
+        return peak_pressure(self.params, xs, m.at(xs, 'delta_max'), m.at(xs, 'gamma'))[0]
+
+    def peak_resisting_force_between(self, lo: float, hi: float) -> float:
+        """Largest ``-F_x`` [N] (>= 0) of a path visiting ``lo <= x_c <= hi`` (exact: F_x is
+        linear between nodes)."""
+        xs = self._candidates(lo, hi, -self.rmap.F_x)
+        return max(0.0, float(np.max(-self.rmap.at(xs, 'F_x'))))
+
+    # ------------------------------------------------------------------ one run
+    def run(self, drive: Drive, *, time_limit_s: float, series: bool = False) -> DriveOutcome:
+        """Open loop from rest at ``x0``, stopped at the crossing of the last fold or the limit.
+
+        Args:
+            drive: the drive.
+            time_limit_s: simulation time at which a run that has not crossed stops [s].
+            series: keep the samples in the outcome.
+
+        Returns:
+            The :class:`DriveOutcome`.
+
+        Raises:
+            ParameterError: a bad time limit.
+            DynamicsError: the integration failed.
+        """
+        if not isinstance(drive, Drive):
+            raise ParameterError(f'drive must be a Drive, got {type(drive).__name__}')
+        limit = check_time_limit(time_limit_s, drive.frequency)
+        P, f, D = drive.amplitude, drive.frequency, drive.duty_cycle
+        T = 1.0 / f
+        n_total = max(1, math.ceil(limit * f - 1e-9))
+        sub = np.arange(SAMPLES_PER_PERIOD) / SAMPLES_PER_PERIOD
+        state = self.dyn.initial_state(self.x0)
+        rows: list[np.ndarray] = []
+        events: list[np.ndarray] = []
+        crossed = False
+        n = 0
+        while n < n_total:
+            b = min(n + CHUNK_PERIODS, n_total)
+            t_end = min(b * T, limit)
+            k = np.arange(n, b, dtype=np.float64)[:, None]
+            times = np.union1d(((k + sub[None, :]) * T).ravel(), (k[:, 0] + D) * T)
+            times = times[(times <= t_end) & (times > state.t if n else times >= 0.0)]
+            times = np.union1d(times, [t_end])
+            res = self.dyn.advance(state, t_end, forcing_periods(P, T, D, n, b + 1), times)
+            state = res.state
+            if b * T <= limit:
+                state.t = b * T    # exactly the index time (no drift), as the continuation
+            rows.append(res.samples)
+            if len(res.events):
+                events.append(np.array(res.events))
+            n = b
+            if np.any(fold_crossed(self.params, self.last_fold, res.samples[:, 3])):
+                crossed = True
+                break
+        s = np.concatenate(rows)
+        t = s[:, 0]
+        past = np.flatnonzero(fold_crossed(self.params, self.last_fold, s[:, 3]))
+        end = int(past[0]) + 1 if past.size else s.shape[0]
+        s, t = s[:end], t[:end]
+        t1 = float(t[-1])
+        edges = forcing_periods(P, T, D, 0, n + 1)
+        energy = drive_work(t, s[:, 1], s[:, 2], edges[:, 0], edges[:, 1])
+        impacts = 0
+        if events:
+            ev = np.concatenate(events)
+            impacts = int(np.count_nonzero(np.isin(ev['kind'], self._impact_kinds) & (ev['t'] <= t1)))
+        x_c = s[:, 3]
+        lo, hi = float(np.min(x_c)), float(np.max(x_c))
+        distance = float(x_c[-1] - x_c[0])
+        duration = t1 - float(t[0])
+        return DriveOutcome(
+            drive=drive, crossed=crossed, time_s=t1 if crossed else None, duration_s=duration,
+            distance_m=distance, mean_speed_m_s=distance / duration if duration > 0 else 0.0,
+            energy_J=energy,
+            cost_of_transport=energy / (self.params.G * distance) if distance > 0 else None,
+            peak_pressure_Pa=self.peak_pressure_between(lo, hi),
+            peak_resisting_force_N=self.peak_resisting_force_between(lo, hi),
+            impacts=impacts, x_c_min_m=lo, x_c_max_m=hi,
+            series=({'t': t.copy(), 'x_m': s[:, 1].copy(), 'v_m': s[:, 2].copy(),
+                     'x_c': x_c.copy(), 'v_c': s[:, 4].copy()} if series else None))
+
+
+_evaluators: OrderedDict[tuple, DriveEvaluator] = OrderedDict()
+
+
+def run_drive(params: CapsuleParams, drive: Drive, *, time_limit_s: float, rmap=None,
+              x0: float = 0.0, series: bool = False) -> DriveOutcome:
+    """Open loop from rest at ``x0``, stopped at the crossing of the last fold or the limit.
+
+    The :class:`DriveEvaluator` of ``(params, rmap, x0)`` is kept for the next call (the last
+    few), so a process builds its map and stress table once, not once per drive.
+
+    Args:
+        params: the capsule, tissue and folds.
+        drive: the drive.
+        time_limit_s: simulation time at which a run that has not crossed stops [s]
+            (the paper's: :func:`paper_time_limit`).
+        rmap: the resistance map of ``params`` (None: loaded or built, model G).
+        x0: the head-centre position at rest at t = 0 [m].
+        series: keep the samples in the outcome.
+
+    Returns:
+        The :class:`DriveOutcome`.
+
+    Raises:
+        ParameterError: bad parameters, drive or time limit.
+    """
+    key = (params, None if rmap is None else id(rmap), float(x0) if finite_float(x0) is not None else x0)
+    ev = _evaluators.get(key)
+    if ev is None:
+        ev = DriveEvaluator(params, rmap, x0=x0)
+        _evaluators[key] = ev           # holds rmap: its id stays unique while cached
+        while len(_evaluators) > _CACHE_SIZE:
+            _evaluators.popitem(last=False)
+    else:
+        _evaluators.move_to_end(key)
+    return ev.run(drive, time_limit_s=time_limit_s, series=series)
