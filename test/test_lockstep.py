@@ -71,7 +71,11 @@ def _run_in_order(tmp_path, first: str, lockstep: bool, tag: str) -> list[tuple]
         states = probe.collect('capsule/state', JointState,
                                keep=lambda m: (stamp_ns(m), tuple(m.position)), stamp=stamp_ns)
         probe.backpressure([states])
-        sim_params = {'real_time_factor': 0.0, 'folds.height': [0.00202], 'end_time': 2.0}
+        # the simulator takes the probe for its recorder before time runs: without it, a run that
+        # started before it had matched the probe ran free and was over before a state reached it
+        probe.listen_like_the_recorder()
+        sim_params = {'real_time_factor': 0.0, 'folds.height': [0.00202], 'end_time': 2.0,
+                      'wait_for_recorder': True}
         drv_params = {'amplitude': 0.015, 'duty_cycle': 0.5}
         if lockstep:
             sim_params['lockstep'] = drv_params['lockstep'] = True

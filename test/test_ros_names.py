@@ -18,8 +18,11 @@ def test_helper_nodes_are_hidden_and_follow_the_users_remaps(tmp_path):
         # the simulator waits for a recorder: it sees one only on the remapped progress topic
         procs.append(start_node('recorder', remap, log_dir=tmp_path, env=env, params_file=None,
                                 params={'output': str(tmp_path / 'names.mcap')}))
+        # the probe hears the recorder before the run starts: a run over before the recorder's
+        # progress writer had matched the probe left nothing to hear
+        wait_until(lambda: progress.sub.get_publisher_count() >= 1, 90, 'the recorder on /rec1/progress')
         procs.append(start_node('simulator', remap, log_dir=tmp_path, env=env,
-                                params={'wait_for_recorder': True, 'real_time_factor': 0.0, 'end_time': 0.5}))
+                                params={'wait_for_recorder': True, 'real_time_factor': 0.0, 'end_time': 2.0}))
         procs.append(start_node('coil_driver', log_dir=tmp_path, env=env, params={'amplitude': 0.01}))
         progress.wait_for(lambda items: len(items) > 0, 90, 'progress on the remapped topic')
         clocks.wait_for(lambda items: len(items) > 10, 90, '/clock from the simulator')

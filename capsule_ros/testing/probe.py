@@ -8,7 +8,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from ..dds import fastdds_profile
 from ..nodes._common import stamp_ns as time_ns
-from ..sim.contract import RECORDER_PROGRESS
+from ..sim.contract import MARKERS, RECORDER_PROGRESS, TICK_TOPICS, TOPIC_TYPES
 
 __all__ = ['Probe', 'Collector', 'wait_until', 'state_dict', 'stamp_ns', 'COLLECT_DEPTH']
 
@@ -109,6 +109,22 @@ class Probe:
         for c in watched:
             c.on_stamp = on_progress
 
+    def listen_like_the_recorder(self) -> None:
+        """Subscribe (raw, nothing kept) to every tick topic and the markers, as the recorder does.
+
+        With :meth:`backpressure` this probe is then a recorder to a simulator started with
+        ``wait_for_recorder``: it holds time zero until it has matched this probe (its
+        ``recorder_ready`` asks for the progress publisher and a subscription to each of these
+        topics by the same node), instead of running free until its next look at the graph -- a run
+        at ``real_time_factor`` 0 can end before the probe's subscription has matched at all.
+        """
+        from ..nodes._subscriptions import message_class
+        have = {c.topic_name for c in self.node.subscriptions}
+        for topic in (*TICK_TOPICS, MARKERS):
+            if topic.lstrip('/') not in {h.lstrip('/') for h in have}:
+                self.node.create_subscription(message_class(TOPIC_TYPES[topic]), topic, _ignore,
+                                              COLLECT_DEPTH, raw=True)
+
     def publisher(self, topic: str, msg_type: Any, qos: Any = 10):
         return self.node.create_publisher(msg_type, topic, qos)
 
@@ -181,6 +197,10 @@ class Probe:
         self.node.destroy_node()
         if self.context.ok():
             self.rclpy.shutdown(context=self.context)
+
+
+def _ignore(_msg: Any) -> None:
+    """The callback of a subscription that is there to be seen, not read."""
 
 
 class Collector:
