@@ -1,0 +1,207 @@
+"""``capsule-ros map``: speed and energy maps of an open-loop drive (issue M-2, ``docs/maps.md``).
+
+``--vary NAME FROM TO STEP`` once (a curve) or twice (a map) over the coil driver's ``amplitude``,
+``frequency``, ``duty_cycle`` or any scalar model parameter; every point is one run of
+:func:`capsule_ros.analysis.drive.run_drive` from rest until the last fold is crossed or the time
+limit, in this process, a process pool (``--jobs``) or on a Dask cluster (``--scheduler``); its row
+goes to ``--csv`` as it finishes and ``--resume`` completes a map that was stopped
+(:mod:`capsule_ros.analysis.drive_maps`).  ``--plot`` draws the mean speed and the cost of transport
+with the crossing boundary.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from ..model.params import ParameterError
+from .common import add_config
+from .options import finite, positive
+from .sec33 import _add_scheduler, _check_outputs, _Progress, _scheduler
+
+__all__ = ['register', 'cmd_map']
+
+#: the option of each drive name, for its fixed value
+_OPTIONS = {'amplitude': '--amplitude', 'frequency': '--frequency', 'duty_cycle': '--duty-cycle'}
+
+
+def _axis(vary: list[str]):
+    """``NAME FROM TO STEP`` -> ``(name, values)`` (:func:`~capsule_ros.analysis.drive_maps.map_axis`)."""
+    from ..analysis.drive_maps import map_axis
+    name, *rng = vary
+    try:
+        lo, hi, step = (float(v) for v in rng)
+    except ValueError:
+        raise ParameterError(f'--vary {name}: FROM TO STEP must be numbers, got {rng}') from None
+    try:
+        return map_axis(name, lo, hi, step)
+    except ParameterError as exc:
+        raise ParameterError(f'--vary {name}: {exc}') from None
+
+
+def _drive(args, names):
+    """The drive of the names not varied: the options given, else :data:`DEFAULT_DRIVE`'s."""
+    from dataclasses import asdict
+
+    from ..analysis.drive import Drive
+    from ..analysis.drive_maps import DEFAULT_DRIVE
+    values = asdict(DEFAULT_DRIVE)
+    for name, option in _OPTIONS.items():
+        given = getattr(args, name)
+        if given is None:
+            continue
+        if name in names:
+            raise ParameterError(f'{option} fixes {name}, which --vary {name} varies: give one of them')
+        values[name] = given
+    try:
+        return Drive.from_mapping(values)
+    except ParameterError as exc:
+        raise ParameterError(f'the fixed drive: {exc}') from None
+
+
+def _params(args):
+    """``(params, x0, what)``: the model parameters of ``--config`` or ``--course`` with ``--set``,
+    the start (the file's ``initial_position``) and a few words naming them."""
+    import tempfile
+    from pathlib import Path
+
+    from ..config import default_config_path, load_capsule_params, parse_overrides
+    from ..courses import course_from, load_course
+    if args.course and args.config:
+        raise ParameterError('give --config or --course, not both')
+    overrides = parse_overrides(args.set)
+    if args.course:
+        course = course_from(args.course)
+        with tempfile.TemporaryDirectory(prefix='capsule-ros-map-') as tmp:
+            path = course.write(Path(tmp) / 'course.yaml')
+            params = load_capsule_params(path, overrides)
+        what = (f'course {course.preset}:{course.seed}:{course.length_m:g}' if course.preset
+                else f'course {args.course}')
+        return params, course.initial_position, f'{what} ({_folds(params)})'
+    path = Path(args.config) if args.config else default_config_path()
+    params = load_capsule_params(path, overrides)
+    return params, load_course(path).initial_position, f'{path.name} ({_folds(params)})'
+
+
+def _folds(params) -> str:
+    n = len(params.folds)
+    return f'{n} fold{"" if n == 1 else "s"}'
+
+
+def cmd_map(args) -> int:
+    """Run the map, write its CSV (and plot); 0, 1 when every point failed or the cluster was lost,
+    130 interrupted, 2 (by ``main``) bad input."""
+    from ..analysis.drive_maps import DriveMap
+    from ..analysis.executors import ClusterLost, check_jobs
+
+    if len(args.vary) > 2:
+        raise ParameterError(f'--vary may be given once (a curve) or twice (a map), got {len(args.vary)} times')
+    axes = [_axis(v) for v in args.vary]
+    names = [n for n, _ in axes]
+    if len(set(names)) != len(names):
+        raise ParameterError(f'--vary {names[0]} is given twice: vary two different names')
+    drive = _drive(args, names)
+    params, x0, what_params = _params(args)
+    scheduler = _scheduler(args)
+    if scheduler is None:
+        check_jobs(args.jobs)
+    _check_outputs(args, '--csv', '--plot')
+    dmap = DriveMap(params.to_flat(), axes, drive, args.time_limit, args.csv, resume=args.resume,
+                    x0=x0)                                            # refuses, writes nothing
+    n_all = len(dmap.tasks)
+    todo = dmap.todo()
+    t0 = time.perf_counter()
+    what = ' x '.join(f'{len(a)} values of {n}' for n, a in axes)
+    resumed = (f'; resuming {dmap.out.path}: {n_all - len(todo)} of {n_all} points done'
+               if dmap.out.resumed else '')
+    if not todo:
+        print(f'{what}{resumed}: nothing to run', file=sys.stderr)
+    else:
+        try:
+            _run(args, dmap, todo, scheduler, f'{what} on {what_params}, {dmap.title()}', resumed, t0)
+        except KeyboardInterrupt:
+            dmap.close()
+            print(f'interrupted: {dmap.kept()} of {n_all} points are in {dmap.out.path}; run the same '
+                  'command with --resume to complete it', file=sys.stderr)
+            return 130
+        except ClusterLost as exc:
+            dmap.finish()
+            print(f'capsule-ros map: error: {exc}; {n_all - dmap.kept()} of {n_all} points failed (see '
+                  f'the error column of {dmap.out.path}); run the same command with --resume on a '
+                  'working cluster to complete it', file=sys.stderr)
+            return 1
+    dmap.finish()
+    n_err = dmap.n_failed()
+    print(f'{n_all} points ({len(todo)} run now) in {time.perf_counter() - t0:.1f} s; wrote {dmap.out.path}'
+          + (f'; {n_err} failed (see the error column)' if n_err else ''))
+    if args.plot:
+        print(f'wrote {dmap.plot(args.plot, dmap.title(what_params))}')
+    return 1 if n_err == n_all else 0
+
+
+def _point_text(res, error: str) -> str:
+    if error:
+        return f'ERROR {error}'
+    head = f'crossed at {res["time_s"]:.3g} s' if res['crossed'] else 'not crossed'
+    cot = res['cost_of_transport']
+    return (f'{head}, {res["mean_speed_m_s"] * 1e3:.3g} mm/s, cost of transport '
+            f'{"-" if cot != cot else f"{cot:.3g}"}')
+
+
+def _run(args, dmap, todo, scheduler, what, resumed, t0) -> None:
+    """Run ``todo`` where ``--scheduler``/``--jobs`` say, with progress on stderr."""
+    from ..analysis.executors import open_executor
+    with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where):
+        print(f'{what}; on {where}{resumed}', file=sys.stderr, flush=True)
+        bar = _Progress(len(todo), args.quiet)
+
+        def on_point(done, fin, res, error):
+            at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(dmap.names, fin.task.tag))
+            bar.update(f'[{done}/{len(todo)}] {at}: {_point_text(res, error)} ({res.get("wall", 0.0):.2f} s, '
+                       f'{time.perf_counter() - t0:.0f} s total)', bool(error))
+        try:
+            dmap.run(todo, ex, on_point)
+        finally:
+            bar.close()
+
+
+def register(sub) -> None:
+    """Add ``map`` to the ``capsule-ros`` subparsers."""
+    from ..analysis.drive import DRIVE_NAMES, PAPER_PERIODS
+    from ..analysis.drive_maps import DEFAULT_DRIVE, MAP_COLUMNS
+    p = sub.add_parser('map', help='speed and energy map: mean speed, cost of transport and crossing of an '
+                                   'open-loop drive over one or two drive or model parameters (docs/maps.md)')
+    add_config(p)
+    p.add_argument('--course', metavar='FILE|PRESET:SEED[:LENGTH]',
+                   help='instead of --config: a course (capsule-ros course; docs/courses.md), its file or a '
+                        'preset, seed and length in m (default 0.2), e.g. jejunum:7:0.2; the map crosses its '
+                        'last fold from its initial_position')
+    p.add_argument('--vary', nargs=4, action='append', required=True, metavar=('NAME', 'FROM', 'TO', 'STEP'),
+                   help='what a point changes (SI): ' + ', '.join(DRIVE_NAMES) + ' (the coil driver\'s), or a '
+                        'model parameter as critical-force --vary takes it (folds.height, tissue.friction, '
+                        '...; folds.* change the first fold ahead of the start). Once: a curve; twice: a map')
+    p.add_argument('--amplitude', type=finite, default=None, metavar='N',
+                   help=f'P_d of every point when amplitude is not varied [N] (default {DEFAULT_DRIVE.amplitude:g})')
+    p.add_argument('--frequency', type=finite, default=None, metavar='HZ',
+                   help=f'1/T when frequency is not varied [Hz] (default {DEFAULT_DRIVE.frequency:g}, the '
+                        'Sec. 3.3 calibration)')
+    p.add_argument('--duty-cycle', dest='duty_cycle', type=finite, default=None, metavar='D',
+                   help=f'D when duty_cycle is not varied (default {DEFAULT_DRIVE.duty_cycle:g}, the Sec. 3.3 '
+                        'calibration)')
+    p.add_argument('--time-limit', type=positive, default=None, metavar='S',
+                   help=f'simulated seconds a point may run before it counts as not crossed, the same for '
+                        f'every point (default: the paper\'s {PAPER_PERIODS} periods of the fixed --frequency, '
+                        f'{PAPER_PERIODS / DEFAULT_DRIVE.frequency:g} s at {DEFAULT_DRIVE.frequency:g} Hz)')
+    p.add_argument('--jobs', type=int, default=0, metavar='N',
+                   help='worker processes without --scheduler (default: the core count)')
+    _add_scheduler(p)
+    p.add_argument('--csv', required=True, metavar='OUT.csv',
+                   help='CSV, one row per point as it finishes: NAME[,NAME2],' + ','.join(MAP_COLUMNS)
+                        + ' (settings in OUT.csv.settings.json)')
+    p.add_argument('--resume', action='store_true',
+                   help='keep the points already in OUT.csv (same settings, else refused) and run the rest, '
+                        'and those that failed')
+    p.add_argument('--plot', metavar='OUT.png',
+                   help='heat maps of the mean speed and the cost of transport with the crossing boundary '
+                        '(one --vary: both against it)')
+    p.add_argument('--quiet', action='store_true', help='no progress lines')
+    p.set_defaults(func=cmd_map)
