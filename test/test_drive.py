@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from capsule_ros.analysis.drive import DRIVE_NAMES, Drive, DriveEvaluator, paper_time_limit, run_drive
+from capsule_ros.analysis.drive import DRIVE_NAMES, Drive, DriveEvaluator, evaluator_for, paper_time_limit, run_drive
 from capsule_ros.analysis.score import peak_pressure, score_series
 from capsule_ros.mapcache import load_or_build
 from capsule_ros.model.dynamics import EventKind, simulate
@@ -142,6 +142,8 @@ def test_run_drive_reuses_its_evaluator_and_is_deterministic(rmap):
     b = run_drive(PARAMS, CROSSES, time_limit_s=paper_time_limit(F), rmap=rmap)
     c = run_drive(PARAMS, STAYS, time_limit_s=paper_time_limit(F), rmap=rmap)
     assert a == b
+    assert evaluator_for(PARAMS, rmap) is evaluator_for(PARAMS, rmap)    # built once
+    assert evaluator_for(PARAMS, rmap, x0=0.001) is not evaluator_for(PARAMS, rmap)
     assert c != a and not c.crossed and a.crossed
     # a more forceful drive spends more per period: more energy for the same 300 periods
     strong = run_drive(PARAMS, Drive(0.02, F, D), time_limit_s=paper_time_limit(F), rmap=rmap)

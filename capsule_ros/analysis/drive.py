@@ -49,7 +49,7 @@ from ..validation import finite_float
 from .continuation import MAX_PERIODS, ContinuationSettings
 from .score import drive_work, peak_pressure, pressure_per_sample
 
-__all__ = ['DRIVE_NAMES', 'Drive', 'DriveOutcome', 'DriveEvaluator', 'run_drive',
+__all__ = ['DRIVE_NAMES', 'Drive', 'DriveOutcome', 'DriveEvaluator', 'run_drive', 'evaluator_for',
            'paper_time_limit', 'check_time_limit', 'PAPER_PERIODS', 'SAMPLES_PER_PERIOD',
            'CHUNK_PERIODS']
 
@@ -169,23 +169,32 @@ class DriveEvaluator:
         from ..mapcache import load_or_build
         from ..model.dynamics import Dynamics, EventKind
 
-        x = finite_float(x0)
-        if isinstance(x0, bool) or x is None:
-            raise ParameterError(f'x0 must be a finite number, got {x0!r}')
-        if not params.folds:
-            raise ParameterError('the parameters have no fold to cross')
         self.params = params
-        self.x0 = x
+        self.x0 = self.check_start(params, x0)
         #: the fold crossed last: the one whose crossing position is farthest
         self.last_fold = max(params.folds, key=lambda f: crossed_position(params, f))
         self.x_cross = crossed_position(params, self.last_fold)
-        if fold_crossed(params, self.last_fold, x):
-            raise ParameterError(f'x0 = {x!r} m is past every fold: nothing to cross')
         self.rmap = rmap if rmap is not None else load_or_build(params, model='G')
         self.dyn = Dynamics(params, self.rmap, rtol=rtol, atol=atol)
         self._impact_kinds = np.array([int(EventKind.FRONT_IMPACT_START),
                                        int(EventKind.REAR_IMPACT_START)])
         self._node_sigma: np.ndarray | None = None
+
+    @staticmethod
+    def check_start(params: CapsuleParams, x0: object) -> float:
+        """``x0`` as a float if a run from it has a fold to cross (no map is built).
+
+        Raises:
+            ParameterError: ``x0`` not a finite number, no fold, or every fold behind ``x0``.
+        """
+        x = finite_float(x0)
+        if isinstance(x0, bool) or x is None:
+            raise ParameterError(f'x0 must be a finite number, got {x0!r}')
+        if not params.folds:
+            raise ParameterError('the parameters have no fold to cross')
+        if all(fold_crossed(params, f, x) for f in params.folds):
+            raise ParameterError(f'x0 = {x!r} m is past every fold: nothing to cross')
+        return x
 
     # ------------------------------------------------------------------ the path's extremes
     def node_pressure(self) -> np.ndarray:
@@ -297,12 +306,31 @@ class DriveEvaluator:
 _evaluators: OrderedDict[tuple, DriveEvaluator] = OrderedDict()
 
 
+def evaluator_for(params: CapsuleParams, rmap=None, x0: float = 0.0) -> DriveEvaluator:
+    """The :class:`DriveEvaluator` of ``(params, rmap, x0)``, kept for the next call (the last
+    few): a process builds its map and stress table once, not once per drive.
+
+    Raises:
+        ParameterError: as :class:`DriveEvaluator`.
+    """
+    x = DriveEvaluator.check_start(params, x0)
+    key = (params, None if rmap is None else id(rmap), x)
+    ev = _evaluators.get(key)
+    if ev is None:
+        ev = DriveEvaluator(params, rmap, x0=x)
+        _evaluators[key] = ev           # holds rmap: its id stays unique while cached
+        while len(_evaluators) > _CACHE_SIZE:
+            _evaluators.popitem(last=False)
+    else:
+        _evaluators.move_to_end(key)
+    return ev
+
+
 def run_drive(params: CapsuleParams, drive: Drive, *, time_limit_s: float, rmap=None,
               x0: float = 0.0, series: bool = False) -> DriveOutcome:
     """Open loop from rest at ``x0``, stopped at the crossing of the last fold or the limit.
 
-    The :class:`DriveEvaluator` of ``(params, rmap, x0)`` is kept for the next call (the last
-    few), so a process builds its map and stress table once, not once per drive.
+    The evaluator is :func:`evaluator_for`'s (built once per process and parameter set).
 
     Args:
         params: the capsule, tissue and folds.
@@ -319,13 +347,4 @@ def run_drive(params: CapsuleParams, drive: Drive, *, time_limit_s: float, rmap=
     Raises:
         ParameterError: bad parameters, drive or time limit.
     """
-    key = (params, None if rmap is None else id(rmap), float(x0) if finite_float(x0) is not None else x0)
-    ev = _evaluators.get(key)
-    if ev is None:
-        ev = DriveEvaluator(params, rmap, x0=x0)
-        _evaluators[key] = ev           # holds rmap: its id stays unique while cached
-        while len(_evaluators) > _CACHE_SIZE:
-            _evaluators.popitem(last=False)
-    else:
-        _evaluators.move_to_end(key)
-    return ev.run(drive, time_limit_s=time_limit_s, series=series)
+    return evaluator_for(params, rmap, x0).run(drive, time_limit_s=time_limit_s, series=series)
