@@ -111,6 +111,9 @@ def test_two_namespaced_runs_share_a_domain_and_each_equals_its_run_alone(tmp_pa
     assert not errors, errors
     for ns, (path, logs) in results.items():
         assert 'other publishers' not in logs and 'jumped back' not in logs, logs[-3000:]
+        # the namespaced recorder reports its progress (it matched only a bare /clock before: the
+        # simulator stalled 5 s, then ran without back-pressure)
+        assert 'reported no progress' not in logs, logs[-3000:]
         topics = set(summary(path).topics)
         assert f'{ns}/capsule/state' in topics and f'{ns}/clock' in topics
         other = '/robot2' if ns == '/robot1' else '/robot1'

@@ -452,3 +452,64 @@ def test_split_service_and_runtime_topic_change(tmp_path, probe, start):
     assert [m.data for _, m in one['/a']] == [float(i) for i in range(1, 21)]
     assert [m.data for _, m in two['/a']] == [float(i) for i in range(21, 41)]
     assert [progress_of(m) for _, m in one['/clock'] + two['/clock']] == list(range(1, 61))
+
+
+def test_progress_is_the_older_of_clock_and_state():
+    """The rule: a state sample held back (a gap being repaired) holds the progress at its stamp,
+    so the simulator cannot run its publisher's history past the missing sample."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from capsule_ros.nodes.recorder import Recorder as Node
+
+    def state(ns: int) -> bytes:
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        m.name, m.position = ['x_c'], [0.25]
+        return serialize_message(m)
+
+    clock = serialize_message(clock_msg(3_500_000_000))
+    assert Node._progress_data(clock, None) is clock                    # no state recorded
+    assert Node._progress_data(clock, state(3_600_000_000)) is clock    # the state is ahead: /clock
+    held = Node._progress_data(clock, state(2_999_999_999))             # the state is behind
+    assert held == state(2_999_999_999)[:12] and len(held) == 12
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    assert progress_of(deserialize_message(held, Clock)) == 2_999_999_999   # a valid Clock of its stamp
+    be = b'\x00\x00\x00\x00' + (3).to_bytes(4, 'big') + (0).to_bytes(4, 'big')
+    be_state = b'\x00\x00\x00\x00' + (2).to_bytes(4, 'big') + (7).to_bytes(4, 'big') + b'rest'
+    assert Node._progress_data(be, be_state) == be_state[:12]            # big-endian CDR too
+    assert Node._progress_data(clock, be_state) is clock                 # other encodings: /clock
+
+
+def test_a_state_behind_the_clock_holds_the_progress(tmp_path, probe, start):
+    """Over DDS: states to 4 ms and /clock to 10 ms give progress 4 ms; the state to 10 ms then
+    moves it to 10 ms without another /clock (a repaired gap releases the simulator)."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    out = tmp_path / 'held.mcap'
+    rec = start(out)
+    progress = probe.collect(PROGRESS, Clock)
+    states = probe.publisher('capsule/state', JointState, latched(20))
+    clock = probe.publisher('/clock', Clock, latched(20))
+    for topic in ('/capsule/state', '/clock'):
+        probe.wait_for_subscribers(topic, timeout=30)
+
+    def state(ms: int):
+        m = JointState()
+        m.header.stamp.nanosec = ms * 1_000_000
+        m.name, m.position = ['x_c'], [0.001 * ms]
+        return m
+    for ms in range(1, 5):
+        states.publish(state(ms))
+    for ms in range(1, 11):
+        clock.publish(clock_msg(ms * 1_000_000))
+    progress.wait_for(lambda items: items and progress_of(items[-1]) == 4_000_000, 30,
+                      'progress held at the last state, 4 ms')
+    states.publish(state(10))
+    progress.wait_for(lambda items: items and progress_of(items[-1]) == 10_000_000, 30,
+                      'progress at 10 ms once the state got there')
+    assert rec.stop() == 0
+    got = rosbags_messages(out)
+    assert len(got['/clock']) == 10 and len(got['/capsule/state']) == 5

@@ -72,6 +72,8 @@ from capsule_ros.sim import contract
 __all__ = ['Recorder', 'main', 'default_output_path']
 
 CLOCK_TOPIC = contract.CLOCK
+#: the per-tick topic whose samples the back-pressure window also covers (see ``_progress_data``)
+STATE_TOPIC = contract.STATE
 #: a warning about messages lost on their way at most this often [s]
 LOSS_WARNING_PERIOD = 2.0
 
@@ -114,7 +116,15 @@ class Recorder(Node):
         self._paused = False
         self._closed = False
         self._last_clock: bytes | None = None
+        self._last_state: bytes | None = None   # the latest capsule/state taken (its header stamp)
+        # /clock and capsule/state as this node resolves them: a namespaced run (-r __ns:=/r1
+        # -r /clock:=/r1/clock) has /r1/clock, which a bare '/clock' never matched: no progress
+        # went out, and the simulator ran without back-pressure after a 5 s stall
+        self._clock_name = resolve_topic(self, CLOCK_TOPIC)
+        self._state_name = resolve_topic(self, STATE_TOPIC)
         self._progress_sent: bytes | None = None
+        self._sent_clock: bytes | None = None   # the /clock and state the last report was made of
+        self._sent_state: bytes | None = None
         self._progress_last_pub = 0
         self._drain = int(os.environ.get('CAPSULE_RECORDER_DRAIN', '1000'))
         own = self.get_fully_qualified_name().rstrip('/') + '/'
@@ -311,7 +321,8 @@ class Recorder(Node):
         qos = qos_for_offers(infos, 'subscription', depth=self._queue_depth)
         holder: list = []
         topic.single_writer = len(infos) == 1
-        write = self._make_writer(topic, name == CLOCK_TOPIC)
+        write = self._make_writer(topic, 'clock' if name == self._clock_name else
+                                  'state' if name == self._state_name else None)
         if self._sub_node is not None:
             topic.subscription = self._sub_node.create_subscription(
                 msg_type, name, never_called, qos, raw=True)
@@ -343,10 +354,14 @@ class Recorder(Node):
         self._failed[name] = why
         self.get_logger().warning(f'topic {name}: cannot record it: {why}')
 
-    def _make_writer(self, topic: _Topic, is_clock: bool) -> Callable[[bytes, dict], None]:
-        """What happens to one received message of a topic: count, gaps, progress, write."""
+    def _make_writer(self, topic: _Topic, role: str | None) -> Callable[[bytes, dict], None]:
+        """What happens to one received message of a topic: count, gaps, progress, write.
+
+        ``role``: ``'clock'`` or ``'state'`` for the two topics the progress is made of.
+        """
         writer = self._writer
         channel_id = topic.channel_id
+        is_clock, is_state = role == 'clock', role == 'state'
 
         def write(data: bytes, info: dict) -> None:
             self._received += 1
@@ -360,6 +375,8 @@ class Recorder(Node):
             topic.last_seq = seq
             if is_clock:
                 self._last_clock = data
+            elif is_state:
+                self._last_state = data
             if self._paused:
                 self._dropped_paused += 1
                 return
@@ -465,22 +482,51 @@ class Recorder(Node):
         return on_message
 
     # -- progress (back-pressure) ----------------------------------------------------------
+    @staticmethod
+    def _progress_data(clock: bytes, state: bytes | None) -> bytes:
+        """The progress to report: the latest ``/clock`` taken, or the stamp of the latest
+        ``capsule/state`` taken when that is older.
+
+        The simulator publishes ``capsule/state`` before ``/clock`` at every tick, so the state is
+        normally the newer.  It is older when a state sample was dropped on its way and the reader
+        holds the later ones until the reliable protocol has repaired the gap: ``/clock`` alone
+        then let the simulator run on, until the missing sample fell out of the publisher's
+        history (keep last ``history_depth``) and was lost for good (41 of 10001 at load 17,
+        ``benchmarks/RESULTS-nodes.md``).  Reporting the older of the two holds the simulator
+        within ``recorder_lead`` ticks of the last state recorded, so the repair has time.
+
+        Both are CDR with the stamp first (``builtin_interfaces/Time`` after the 4-byte
+        encapsulation header: ``Clock`` is exactly those 12 bytes, ``JointState`` starts with its
+        header), so the first 12 bytes of a state are a valid ``Clock`` of its stamp.
+        """
+        if state is None or len(state) < 12 or state[:4] != clock[:4]:
+            return clock
+        order = 'little' if clock[1] & 1 else 'big'   # CDR_LE = 0x0001, CDR_BE = 0x0000
+
+        def stamp(b: bytes) -> tuple[int, int]:
+            return int.from_bytes(b[4:8], order, signed=True), int.from_bytes(b[8:12], order)
+        return state[:12] if stamp(state) < stamp(clock) else clock
+
     def _progress_tick(self) -> None:
-        """Publish the latest /clock if it changed and the last publication is old enough."""
-        data = self._last_clock
-        if data is not None and data is not self._progress_sent:
-            now = time.monotonic_ns()
-            if now - self._progress_last_pub >= self._progress_period_ns:
-                self._publish_progress(now)
+        """Publish the progress if /clock or the state moved and the last publication is old enough."""
+        clock = self._last_clock
+        if clock is None or (clock is self._sent_clock and self._last_state is self._sent_state):
+            return
+        now = time.monotonic_ns()
+        if now - self._progress_last_pub >= self._progress_period_ns:
+            self._publish_progress(now)
 
     def _publish_progress(self, now: int) -> None:
-        data = self._last_clock
-        try:
-            self._progress_pub.publish(data)
-        except Exception:  # shutting down
-            return
-        self._progress_sent = data
-        self._progress_last_pub = now
+        clock, state = self._last_clock, self._last_state
+        data = self._progress_data(clock, state)
+        if data != self._progress_sent:
+            try:
+                self._progress_pub.publish(data)
+            except Exception:  # shutting down
+                return
+            self._progress_sent = data
+            self._progress_last_pub = now
+        self._sent_clock, self._sent_state = clock, state
 
     # -- services --------------------------------------------------------------------------
     def _srv_pause(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
