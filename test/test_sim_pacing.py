@@ -92,7 +92,12 @@ def test_backpressure_stale_recorder_and_old_epoch():
     bp = BackPressure(lead=8, stale=5.0)
     bp.report(100 * MS, 0.0, clock_max_ns=200 * MS)
     assert not bp.allows(200 * MS, PERIOD, 4.9)
+    assert bp.given_up == 0
     assert bp.allows(200 * MS, PERIOD, 5.1), 'nothing new for 5 s: not waited for any more'
+    assert bp.allows(201 * MS, PERIOD, 5.2) and bp.given_up == 1, 'one silent stretch, counted once'
+    bp.report(190 * MS, 5.3, clock_max_ns=201 * MS)   # it reports again: waited for again
+    assert not bp.allows(202 * MS, PERIOD, 5.4) and bp.allows(202 * MS, PERIOD, 10.4)
+    assert bp.given_up == 2, 'a second silent stretch'
     bp.reset(10.0)                                   # a simulation reset: a new epoch
     assert bp.progress_ns == -1
     bp.report(150 * MS, 10.0, clock_max_ns=0)        # ahead of every /clock since the reset: old

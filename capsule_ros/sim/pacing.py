@@ -115,6 +115,8 @@ class BackPressure:
         self.progress_ns = -1         #: latest progress of this epoch
         self._seen = 0.0              #: wall time of the last change of progress
         self.waited = 0.0             #: wall seconds spent waiting, in total
+        self.given_up = 0             #: times the loop stopped waiting for a silent recorder
+        self._giving_up = False       #: in such a stretch now (until the recorder reports again)
         self._blocked_at: float | None = None
         # keep-up monitor (real-time mode)
         self.window = window
@@ -153,6 +155,7 @@ class BackPressure:
         if t_ns != self.progress_ns:
             self.progress_ns = t_ns
             self._seen = now
+            self._giving_up = False
 
     # ------------------------------------------------------------------ decisions
     def active(self) -> bool:
@@ -160,8 +163,12 @@ class BackPressure:
 
     def allows(self, t_ns: int, period_ns: float, now: float) -> bool:
         """May tick ``t_ns`` be published now?  (Accounts the time the loop waits.)"""
-        ok = (not self.active() or self.progress_ns >= t_ns - self.lead * period_ns
-              or now - self._seen > self.stale)
+        ok = not self.active() or self.progress_ns >= t_ns - self.lead * period_ns
+        if not ok and now - self._seen > self.stale:
+            ok = True
+            if not self._giving_up:      # counted once per silent stretch (the runner says so)
+                self._giving_up = True
+                self.given_up += 1
         if ok:
             if self._blocked_at is not None:
                 self.waited += now - self._blocked_at

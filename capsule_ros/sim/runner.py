@@ -107,6 +107,7 @@ class SimRunner:
         self.schedule.reset(0 if settings.sync else None)
         self.pacer = Pacer(settings.rtf, max_lateness=MAX_LATENESS)
         self.backpressure = BackPressure(settings.lead, settings.policy, stale=PROGRESS_STALE)
+        self._given_up_said = 0   # silent stretches of the recorder warned about
         self.cv = threading.Condition()
         self._wakes = 0                    #: notifications of cv (see _wait)
         self._looked = 0                   #: notifications the loop has read the state after
@@ -464,10 +465,16 @@ class SimRunner:
         """Back-pressure: inside the window of the recorder's latest progress (else wait a little)."""
         period = NS / self.core.grid.rate
         bp = self.backpressure
-        if bp.allows(t_ns, period, now):
-            return True
-        self._take_progress(now)
-        if bp.allows(t_ns, period, time.perf_counter()):
+        ok = bp.allows(t_ns, period, now)
+        if not ok:
+            self._take_progress(now)
+            ok = bp.allows(t_ns, period, time.perf_counter())
+        if ok:
+            if bp.given_up > self._given_up_said:
+                self._given_up_said = bp.given_up
+                self.port.log('warning', f'{self.settings.recorder_name} reported no progress for '
+                              f'{PROGRESS_STALE:g} s: not waiting for it any more (a recording may '
+                              'miss what is published meanwhile)')
             return True
         self._wait(0.002)   # real-time mode catches up afterwards (up to MAX_LATENESS late)
         return False
