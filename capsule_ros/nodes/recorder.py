@@ -23,11 +23,11 @@ so a SIGKILL loses at most that much (``capsule_ros.bag.recover`` completes such
 a file).
 
 Back-pressure: ``~/progress`` (rosgraph_msgs/Clock) carries the latest ``/clock``
-value received and handed to the writer; it is republished as the very bytes
-received, at most every ``progress_period`` s of wall time (0 = after every poll
-that took a ``/clock``).  The simulator runs at most ``recorder_lead`` ticks ahead
-of it.  While paused it still follows ``/clock`` (received, not written) so a
-waiting simulator never stalls.
+value received and handed to the writer (the very bytes received), or the stamp of
+the latest ``capsule/state`` when that is older (``_progress_data``), at most every
+``progress_period`` s of wall time (0 = after every poll that took a ``/clock``).
+The simulator runs at most ``recorder_lead`` ticks ahead of it.  While paused it
+still follows ``/clock`` (received, not written) so a waiting simulator never stalls.
 
 Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/split`` (only when
 splitting).  Output: ``output`` (never overwritten, and its directory must exist:
