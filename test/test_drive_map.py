@@ -125,13 +125,14 @@ def test_a_resumed_row_with_cells_the_map_does_not_write_runs_again():
 
 
 # ------------------------------------------------------------------ kill and resume
-#: 9 points that do not cross, 300 s of simulated time each: a few tenths of a second per point,
-#: so the command is still running when the first rows are on disk
-SLOW = ['map', '--vary', 'amplitude', '0.010', '0.014', '0.002', '--vary', 'duty_cycle', '0.3', '0.4', '0.05',
+#: 12 points, those that do not cross 300 s of simulated time each (a few tenths of a second), so
+#: the command is still running when the first rows are on disk; 30 mN crosses at 25 Hz
+SLOW = ['map', '--vary', 'amplitude', '0.010', '0.030', '0.005', '--vary', 'duty_cycle', '0.3', '0.4', '0.05',
         '--time-limit', '300', '--jobs', '1']
+N_SLOW = 15
 
 
-def test_a_killed_map_resumes_to_the_uninterrupted_map(tmp_path):
+def test_a_killed_map_resumes_to_the_uninterrupted_map(tmp_path, capsys):
     killed = tmp_path / 'killed.csv'
     env = dict(os.environ, PYTHONPATH=str(REPO), MPLBACKEND='Agg')
     proc = subprocess.Popen([sys.executable, '-m', 'capsule_ros.cli', *SLOW, '--csv', str(killed)], env=env,
@@ -148,11 +149,13 @@ def test_a_killed_map_resumes_to_the_uninterrupted_map(tmp_path):
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     partial = csv_rows(killed)
-    assert 2 <= len(partial) < 9, 'the map was not interrupted'
+    assert 2 <= len(partial) < N_SLOW, 'the map was not interrupted'
+    capsys.readouterr()
     assert cli_main(*SLOW, '--quiet', '--csv', killed, '--resume') == 0
+    assert 'runs again' not in capsys.readouterr().err      # every kept row has the map's cells
     full = tmp_path / 'full.csv'
     assert cli_main(*SLOW, '--quiet', '--csv', full) == 0
-    assert len(csv_rows(full)) == 9
+    assert len(csv_rows(full)) == N_SLOW and {r['crossed'] for r in csv_rows(full)} == {'0', '1'}
     assert without_timing(csv_rows(killed)) == without_timing(csv_rows(full))
     kept = {(r['amplitude'], r['duty_cycle']): r['wall_s'] for r in partial}   # kept, not run again
     assert all(r['wall_s'] == kept[(r['amplitude'], r['duty_cycle'])] for r in csv_rows(killed)
