@@ -207,6 +207,7 @@ def test_a_local_dask_cluster_gives_the_same_map(tmp_path, capsys):
     (['--vary', 'amplitude', '0.01', '0.02', '0.01', '--course', 'jejunum:x'], 'SEED must be an integer'),
     (['--vary', 'amplitude', '0.01', '0.02', '0.01', '--course', 'jejunum:1', '--config', 'a.yaml'],
      'give --config or --course, not both'),
+    (['--vary', 'amplitude', '0.01', '0.02', '0.01', '--set', 'folds.position=[-0.05]'], 'past every fold'),
     (['--vary', 'amplitude', '0.01', '0.02', '0.01', '--jobs', '100000'], 'jobs = 100000'),
     (['--vary', 'amplitude', '0.01', '0.02', '0.01', '--scheduler', 'local:x'], 'local:N needs a number'),
 ])

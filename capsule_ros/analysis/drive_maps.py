@@ -33,7 +33,7 @@ from ..model.folds import next_fold
 from ..model.params import CapsuleParams, ParameterError
 from . import continuation as _cont
 from .continuation import CALIBRATED_DUTY, CALIBRATED_FREQUENCY, pd_grid
-from .drive import DRIVE_NAMES, Drive, check_time_limit, paper_time_limit, run_drive
+from .drive import DRIVE_NAMES, Drive, DriveEvaluator, check_time_limit, paper_time_limit, run_drive
 from .sweep_csv import SweepCSV
 from .sweeps import _masked, sweep_axis, vary_names
 from .tasks import Finished, Task, iter_sweep, vary_params
@@ -265,15 +265,9 @@ class DriveMap:
         return [float(getattr(self.drive, name))]
 
     def _check_start(self, params: CapsuleParams) -> int:
-        """Index in ``folds.*`` of the first fold ahead of ``x0``; refuses a start past every fold."""
-        from ..model.folds import fold_crossed
-        from ..validation import finite_float
-        if finite_float(self.x0) is None:
-            raise ParameterError(f'x0 = {self.x0!r} m is not a finite number')
-        if not params.folds:
-            raise ParameterError('the parameters have no fold to cross')
-        if all(fold_crossed(params, f, self.x0) for f in params.folds):
-            raise ParameterError(f'x0 = {self.x0:g} m is past every fold: nothing to cross')
+        """Index in ``folds.*`` of the first fold ahead of ``x0``; refuses a start without a fold to
+        cross (:meth:`~capsule_ros.analysis.drive.DriveEvaluator.check_start`, no map built)."""
+        self.x0 = DriveEvaluator.check_start(params, self.x0)
         return params.folds.index(next_fold(params, self.x0))
 
     def _check_workload(self, n: int) -> None:
