@@ -238,3 +238,21 @@ def test_a_course_is_mapped_to_its_last_fold(tmp_path):
         assert all(_same(r[c], getattr(got, c)) for c in OUTCOME_COLUMNS), r
     crossed = [r for r in rows if r['crossed'] == '1']
     assert crossed and all(course.initial_position + float(r['distance_m']) > course.folds[-1].x_b for r in crossed)
+
+
+def test_a_point_that_fails_is_a_row_with_its_error_and_the_map_goes_on(tmp_path):
+    from capsule_ros.analysis.drive_maps import DEFAULT_DRIVE, DriveMap, drive_point_task, map_axis
+    from capsule_ros.analysis.tasks import Task
+    res = drive_point_task({'capsule.radius': -1.0}, {'amplitude': 0.03, 'frequency': 25.0, 'duty_cycle': 0.4}, 1.0)
+    assert res['error'].startswith('ParameterError: ') and res['crossed'] == 0 and math.isnan(res['time_s'])
+    dmap = DriveMap(load_capsule_params().to_flat(), [map_axis('amplitude', 0.02, 0.03, 0.01)], DEFAULT_DRIVE,
+                    1.0, tmp_path / 'f.csv')
+    good, other = dmap.tasks
+    broken = Task(other.tag, drive_point_task, ({'capsule.radius': -1.0}, *other.args[1:]))
+    dmap.run([good, broken])
+    dmap.finish()
+    rows = csv_rows(tmp_path / 'f.csv')
+    assert [r['error'] == '' for r in rows] == [True, False] and 'ParameterError' in rows[1]['error']
+    assert dmap.n_failed() == 1 and dmap.arrays().failed.tolist() == [False, True]
+    assert math.isnan(dmap.arrays().mean_speed_m_s[1])
+    assert dmap.plot(tmp_path / 'f.png').stat().st_size > 10_000         # a failed point is a gap, drawn
