@@ -11,12 +11,13 @@ from typing import Sequence
 
 from ..model.dynamics import DynamicsError
 from ..model.params import ParameterError
-from . import analyze, course, demo, drive_map, evaluate, foxglove, model, render, run, score, sec33
+from . import analyze, course, demo, drive_map, evaluate, foxglove, model, optimize, render, run, score, sec33
 
 __all__ = ['build_parser', 'main']
 
 #: the subcommand modules, in the order of ``capsule-ros --help``
-COMMAND_MODULES = (model, course, sec33, drive_map, analyze, score, render, run, foxglove, demo, evaluate)
+COMMAND_MODULES = (model, course, sec33, drive_map, optimize, analyze, score, render, run, foxglove, demo,
+                   evaluate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,198 @@
+"""``capsule-ros optimize``: the Pareto front of open-loop drives for one fold or a course (issue M-1).
+
+Each trial is one drive (``amplitude``, ``frequency``, ``duty_cycle`` within the ranges given) run
+from rest until the tail passes the last fold (:mod:`capsule_ros.analysis.drive`); the objectives of
+``--objectives`` are minimised by optuna (NSGA-II by default), a drive that does not cross is
+infeasible (:mod:`capsule_ros.analysis.optimize`, ``docs/optimize.md``).  The trials run in this
+process, a process pool (``--jobs``) or on a Dask cluster (``--scheduler``); with ``--storage`` the
+study is kept in a file (an optuna journal) as it runs and ``--resume`` completes it after an interrupt or a
+kill.  ``--csv`` writes the front, ``--plot`` draws it with its knee.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from ..model.params import ParameterError
+from .common import add_config
+from .drive_map import _params
+from .options import finite, integer, positive
+from .sec33 import _add_scheduler, _check_outputs, _Progress, _scheduler
+
+__all__ = ['register', 'cmd_optimize']
+
+#: the option of each drive name's range
+_RANGE_OPTIONS = {'amplitude': '--amplitude', 'frequency': '--frequency', 'duty_cycle': '--duty-cycle'}
+
+
+def _settings(args, params, x0):
+    from ..analysis.optimize import OptimizeSettings, check_range, parse_objectives
+    objectives = parse_objectives(args.objectives)
+    ranges = {}
+    for name, option in _RANGE_OPTIONS.items():
+        given = getattr(args, name)
+        if given is not None:
+            try:
+                ranges[name] = check_range(name, *given)
+            except ParameterError as exc:
+                raise ParameterError(f'{option}: {exc}') from None
+    return OptimizeSettings(params.to_flat(), x0=x0, objectives=objectives, ranges=ranges,
+                            time_limit_s=args.time_limit, seed=args.seed, sampler=args.sampler,
+                            batch=args.batch)
+
+
+def _fmt(name: str, v: float) -> str:
+    return f'{v * 1e3:.4g} mN' if name == 'amplitude' else (
+        f'{v:.4g} Hz' if name == 'frequency' else f'{v:.3f}' if name == 'duty_cycle' else f'{v:.6g}')
+
+
+def cmd_optimize(args) -> int:
+    """Run (or resume) the study, print and write its front; 0, 1 when no drive crossed or the
+    cluster was lost, 130 interrupted, 2 (by ``main``) bad input."""
+    from ..analysis.executors import ClusterLost, check_jobs, open_executor
+    from ..analysis.optimize import (
+        DRIVE_NAMES,
+        MAX_TRIALS,
+        OBJECTIVES,
+        check_storage,
+        counted_trials,
+        knee,
+        open_study,
+        pareto_front,
+        plot_front,
+        run_study,
+        trial_rows,
+        write_front_csv,
+    )
+
+    if not 1 <= args.trials <= MAX_TRIALS:
+        raise ParameterError(f'--trials {args.trials}: must be 1 .. {MAX_TRIALS}')
+    if args.resume and not args.storage:
+        raise ParameterError('--resume needs --storage (the file the study is kept in)')
+    if args.storage:
+        check_storage(args.storage)
+    params, x0, what = _params(args)
+    settings = _settings(args, params, x0)
+    scheduler = _scheduler(args)
+    if scheduler is None:
+        check_jobs(args.jobs)
+    _check_outputs(args, '--csv', '--plot')
+    study, resumed = open_study(settings, args.storage, args.resume)
+    have = sum(t.state.is_finished() for t in counted_trials(study))
+    t0 = time.perf_counter()
+    objectives = settings.objectives
+    lim = (f'{settings.time_limit_s:g} s' if settings.time_limit_s is not None
+           else '300 periods of each drive')
+    head = (f'{args.trials} trials of {", ".join(objectives)} on {what}, '
+            + ', '.join(f'{n} {_fmt(n, lo)} .. {_fmt(n, hi)}' for n, (lo, hi) in settings.ranges.items())
+            + f'; time limit {lim}; {settings.sampler} seed {settings.seed}'
+            + (f'; resuming {args.storage}: {have} trials in it' if resumed else ''))
+    todo = max(0, args.trials - have)
+    try:
+        with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where):
+            print(f'{head}; on {where}', file=sys.stderr, flush=True)
+            bar = _Progress(todo, args.quiet)
+            count = [0]
+
+            def on_trial(number, res):
+                count[0] += 1
+                if res['error']:
+                    text = f'ERROR {res["error"]}'
+                else:
+                    text = (f'crossed at {res["time_s"]:.4g} s' if res['crossed'] else 'not crossed') + \
+                           f', {res["energy_J"] * 1e3:.4g} mJ'
+                drive = ', '.join(_fmt(n, res[n]) for n in DRIVE_NAMES)
+                bar.update(f'[{count[0]}/{todo}] trial {number}: {drive}: {text} '
+                           f'({time.perf_counter() - t0:.0f} s total)', bool(res['error']))
+            try:
+                run_study(study, settings, args.trials, ex, on_trial)
+            finally:
+                bar.close()
+    except KeyboardInterrupt:
+        n = len(counted_trials(study))
+        kept = f'{n} trials are in {args.storage}; run the same command with --resume to complete it' \
+            if args.storage else 'nothing is kept without --storage'
+        print(f'interrupted: {kept}', file=sys.stderr)
+        return 130
+    except ClusterLost as exc:
+        print(f'capsule-ros optimize: error: {exc}' + (f'; the trials told are in {args.storage}: run the same '
+              'command with --resume on a working cluster' if args.storage else ''), file=sys.stderr)
+        return 1
+    rows = trial_rows(study, settings)
+    front = pareto_front(rows, objectives)
+    k = knee(front, objectives)
+    n_cross = sum(r['crossed'] for r in rows)
+    print(f'{len(rows)} trials ({todo} run now) in {time.perf_counter() - t0:.1f} s: {n_cross} crossed, '
+          f'{len(front)} on the Pareto front' + ('' if args.storage is None else f'; study in {args.storage}'))
+    if front:
+        cols = [*DRIVE_NAMES, *(f'{o} [{OBJECTIVES[o][0]}]' for o in objectives)]
+        print('  '.join(f'{c:>16s}' for c in cols) + '  trial')
+        for i, r in enumerate(front):
+            cells = [f'{r[n]:16.6g}' for n in DRIVE_NAMES] + [f'{r[o]:16.6g}' for o in objectives]
+            print('  '.join(cells) + f'  {r["trial"]:5d}' + ('  <- knee' if i == k else ''))
+    else:
+        print('no drive crossed: widen the ranges (a larger amplitude) or the time limit')
+    if args.csv:
+        print(f'wrote {write_front_csv(args.csv, front, objectives)}')
+    if args.plot:
+        title = f'capsule-ros optimize: {what}, {len(rows)} trials ({settings.sampler}, seed {settings.seed})'
+        print(f'wrote {plot_front(args.plot, rows, objectives, title)}')
+    return 0 if front else 1
+
+
+def register(sub) -> None:
+    """Add ``optimize`` to the ``capsule-ros`` subparsers."""
+    from ..analysis.drive import PAPER_PERIODS
+    from ..analysis.optimize import (
+        DEFAULT_BATCH,
+        DEFAULT_OBJECTIVES,
+        DEFAULT_RANGES,
+        DEFAULT_SAMPLER,
+        DEFAULT_TRIALS,
+        OBJECTIVES,
+        SAMPLERS,
+    )
+    p = sub.add_parser('optimize', help='the Pareto front of open-loop drives (amplitude, frequency, duty cycle) '
+                                        'that cross a fold or a course: time, energy, peak pressure, amplitude '
+                                        '(docs/optimize.md)')
+    add_config(p)
+    p.add_argument('--course', metavar='FILE|PRESET:SEED[:LENGTH]',
+                   help='instead of --config: a course (capsule-ros course; docs/courses.md), its file or a '
+                        'preset, seed and length in m (default 0.2), e.g. jejunum:0:0.1; a drive must cross its '
+                        'last fold from its initial_position')
+    p.add_argument('--objectives', default=','.join(DEFAULT_OBJECTIVES), metavar='A,B',
+                   help='what is minimised, comma-separated: ' + ', '.join(
+                       f'{n} ({u})' for n, (u, _, _) in OBJECTIVES.items())
+                   + f' (default {",".join(DEFAULT_OBJECTIVES)})')
+    for name, option in _RANGE_OPTIONS.items():
+        lo, hi = DEFAULT_RANGES[name]
+        unit = {'amplitude': ' [N]', 'frequency': ' [Hz]'}.get(name, '')
+        p.add_argument(option, dest=name, nargs=2, type=finite, default=None, metavar=('LOW', 'HIGH'),
+                       help=f'the range of {name}{unit} searched (default {lo:g} {hi:g}; LOW = HIGH fixes it)')
+    p.add_argument('--trials', type=integer, default=DEFAULT_TRIALS, metavar='N',
+                   help=f'trials in all (a resumed study counts the ones it has; default {DEFAULT_TRIALS})')
+    p.add_argument('--seed', type=integer, default=0, metavar='N',
+                   help='the sampler\'s seed, 0 .. 2**63 - 1 (same seed and options: same trials, same front; '
+                        'default 0)')
+    p.add_argument('--sampler', choices=SAMPLERS, default=DEFAULT_SAMPLER,
+                   help=f'optuna\'s sampler (default {DEFAULT_SAMPLER}; docs/optimize.md says why)')
+    p.add_argument('--batch', type=integer, default=DEFAULT_BATCH, metavar='N',
+                   help=f'trials asked together and run in parallel; NSGA-II\'s population (default '
+                        f'{DEFAULT_BATCH}); the front depends on it, not on --jobs')
+    p.add_argument('--time-limit', type=positive, default=None, metavar='S',
+                   help=f'simulated seconds a drive may take to cross, the same for all (default: the paper\'s '
+                        f'{PAPER_PERIODS} periods of each drive\'s frequency)')
+    p.add_argument('--jobs', type=int, default=1, metavar='N',
+                   help='worker processes without --scheduler (default 1: this process; 0: the core count)')
+    _add_scheduler(p)
+    p.add_argument('--storage', metavar='FILE',
+                   help='keep the study in this file (an optuna journal) as it runs: it survives a kill '
+                        '(default: in memory)')
+    p.add_argument('--resume', action='store_true',
+                   help='continue the study in --storage (same options, else refused) up to --trials')
+    p.add_argument('--csv', metavar='OUT.csv',
+                   help='the Pareto front: ' + ','.join(('amplitude', 'frequency', 'duty_cycle'))
+                        + ', one column per objective (named as it), trial, knee (1 on the knee)')
+    p.add_argument('--plot', metavar='OUT.png', help='the trials and the front, the knee marked')
+    p.add_argument('--quiet', action='store_true', help='no progress bar or lines')
+    p.set_defaults(func=cmd_optimize)
