@@ -238,6 +238,13 @@ def test_a_course_is_mapped_to_its_last_fold(tmp_path):
         assert all(_same(r[c], getattr(got, c)) for c in OUTCOME_COLUMNS), r
     crossed = [r for r in rows if r['crossed'] == '1']
     assert crossed and all(course.initial_position + float(r['distance_m']) > course.folds[-1].x_b for r in crossed)
+    # the course's file, as --course FILE and as --config FILE, is the same map
+    path = course.write(tmp_path / 'jejunum.yaml')
+    for option in ('--course', '--config'):
+        again = tmp_path / f'again{option}.csv'
+        assert cli_main('map', option, path, '--vary', 'amplitude', '0.03', '0.05', '0.02', '--time-limit', '3',
+                        '--quiet', '--jobs', '1', '--csv', again) == 0
+        assert without_timing(csv_rows(again)) == without_timing(rows)
 
 
 def test_a_point_that_fails_is_a_row_with_its_error_and_the_map_goes_on(tmp_path):
