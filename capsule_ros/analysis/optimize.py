@@ -10,8 +10,8 @@ short of the crossing position it stayed, in m; :func:`constraint`), so the samp
 every drive that crosses (optuna's ``Trial.set_constraint``, which NSGA-II and TPE rank by) and
 the Pareto front holds crossing drives only.
 
-The search is optuna's (:func:`make_sampler`: NSGA-II by default; TPE and random for comparison,
-``benchmarks/bench_optimize.py --compare``) run by ask and tell in *batches* of
+The search is optuna's (:func:`make_sampler`: multivariate TPE by default, NSGA-II and random
+sampling by choice; ``benchmarks/bench_optimize.py --parts compare`` says why) run by ask and tell in *batches* of
 :attr:`OptimizeSettings.batch` trials: a batch is asked, its drives run where the executor says (this
 process, a process pool, a Dask cluster: :mod:`capsule_ros.analysis.executors`, the tasks of
 :mod:`capsule_ros.analysis.tasks`), and told.  The sampler of each trial is seeded from
@@ -56,8 +56,10 @@ DEFAULT_RANGES: dict[str, tuple[float, float]] = {
     'frequency': (5.0, 50.0),
     'duty_cycle': (0.1, 0.9),
 }
-SAMPLERS = ('nsga2', 'tpe', 'random')
-DEFAULT_SAMPLER = 'nsga2'
+SAMPLERS = ('tpe', 'nsga2', 'random')
+#: TPE: on this problem it reached larger fronts of higher hypervolume than NSGA-II and random
+#: sampling in 200 trials, and the least crossing amplitude 10x closer (benchmarks/RESULTS-optimize.md)
+DEFAULT_SAMPLER = 'tpe'
 #: trials asked together (and run in parallel); NSGA-II's population
 DEFAULT_BATCH = 20
 DEFAULT_TRIALS = 200

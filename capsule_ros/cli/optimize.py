@@ -2,7 +2,7 @@
 
 Each trial is one drive (``amplitude``, ``frequency``, ``duty_cycle`` within the ranges given) run
 from rest until the tail passes the last fold (:mod:`capsule_ros.analysis.drive`); the objectives of
-``--objectives`` are minimised by optuna (NSGA-II by default), a drive that does not cross is
+``--objectives`` are minimised by optuna (multivariate TPE by default), a drive that does not cross is
 infeasible (:mod:`capsule_ros.analysis.optimize`, ``docs/optimize.md``).  The trials run in this
 process, a process pool (``--jobs``) or on a Dask cluster (``--scheduler``); with ``--storage`` the
 study is kept in a file (an optuna journal) as it runs and ``--resume`` completes it after an interrupt or a
