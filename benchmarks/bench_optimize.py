@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 from bench_sec33 import machine  # noqa: E402
 
 from capsule_ros.analysis.optimize import (  # noqa: E402
+    DEFAULT_SAMPLER,
     SAMPLERS,
     OptimizeSettings,
     open_study,
@@ -119,8 +120,8 @@ def _cli(args: list[str]) -> float:
 def speed(trials: int) -> None:
     from capsule_ros.testing.load import BusyLoops
     cases = [('--jobs 2', ['--jobs', '2']), ('--scheduler local:2', ['--scheduler', 'local:2'])]
-    print(f'capsule-ros optimize --trials {trials} (default fold, time + energy, nsga2) as a fresh process, '
-          'wall seconds:')
+    print(f'capsule-ros optimize --trials {trials} (default fold, time + energy, {DEFAULT_SAMPLER}) as a fresh '
+          'process, wall seconds:')
     print(f'  {"where":22s} {"storage":9s} {"quiet":>7s} {"2 busy loops":>13s} {"ratio":>6s}')
     with tempfile.TemporaryDirectory() as tmp:
         for name, extra in cases:

@@ -526,7 +526,7 @@ def plot_front(path: str | Path, rows: Sequence[Mapping[str, Any]], objectives: 
               for j in range(i + 1, len(objectives))] if len(objectives) > 1 else [('amplitude', objectives[0])])
     ncol = min(3, len(pairs))
     nrow = math.ceil(len(pairs) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, 4.0 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(max(6.4, 5.0 * ncol), 4.4 * nrow), squeeze=False)
     feas = [r for r in rows if r['crossed']]
 
     def col(rs, name):

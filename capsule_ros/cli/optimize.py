@@ -135,7 +135,7 @@ def cmd_optimize(args) -> int:
     if args.csv:
         print(f'wrote {write_front_csv(args.csv, front, objectives)}')
     if args.plot:
-        title = f'capsule-ros optimize: {what}, {len(rows)} trials ({settings.sampler}, seed {settings.seed})'
+        title = f'capsule-ros optimize: {what}\n{len(rows)} trials ({settings.sampler}, seed {settings.seed})'
         print(f'wrote {plot_front(args.plot, rows, objectives, title)}')
     return 0 if front else 1
 
