@@ -510,20 +510,19 @@ def write_front_csv(path: str | Path, front: Sequence[Mapping[str, Any]], object
 
 
 def _label(name: str) -> str:
-    unit = OBJECTIVES[name][0]
-    return f'{name} [{unit}]'
+    return f'{name} [{OBJECTIVES[name][0]}]' if name in OBJECTIVES else name
 
 
 def plot_front(path: str | Path, rows: Sequence[Mapping[str, Any]], objectives: Sequence[str],
                title: str = '') -> Path:
     """The trials and the front (the knee marked): one panel per pair of objectives (one
-    objective: against the amplitude)."""
+    objective: against the trial index, the search's progress)."""
     from .figures import pyplot, save
     plt = pyplot()
     front = pareto_front(rows, objectives)
     k = knee(front, objectives)
     pairs = ([(objectives[i], objectives[j]) for i in range(len(objectives))
-              for j in range(i + 1, len(objectives))] if len(objectives) > 1 else [('amplitude', objectives[0])])
+              for j in range(i + 1, len(objectives))] if len(objectives) > 1 else [('trial', objectives[0])])
     ncol = min(3, len(pairs))
     nrow = math.ceil(len(pairs) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(max(6.4, 5.0 * ncol), 4.4 * nrow), squeeze=False)
