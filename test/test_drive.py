@@ -200,3 +200,77 @@ def test_drive_names_are_the_drivers():
     from capsule_ros.sim.wave import DRIVER_LIMITS
     assert set(DRIVE_NAMES) == set(DRIVER_LIMITS)
     assert Drive(0.01, 25, 0.4).excitation.period == pytest.approx(0.04)
+
+
+# ------------------------------------------------------------------ a start state; the paper's start
+def test_a_start_state_continues_the_motion(evaluator, rmap):
+    """From rest is ``start = the rest state`` (bit for bit); from the state a continuation run of
+    20 periods ends in, 20 more periods are the last 20 of one 40-period run from rest (the clock
+    restarted at 0: the state is at a period start)."""
+    from capsule_ros.analysis.continuation import ContinuationRunner, ContinuationSettings
+    limit = 20 / F
+    rest = evaluator.run(STAYS, time_limit_s=limit, series=True)
+    same = evaluator.run(STAYS, time_limit_s=limit, series=True, start=evaluator.dyn.initial_state(0.0))
+    assert same.as_dict() == rest.as_dict()
+    assert all(np.array_equal(same.series[k], rest.series[k]) for k in rest.series)
+    runner = ContinuationRunner(PARAMS, ContinuationSettings(frequency=F, duty=D, n_periods=20, n_record=20), rmap)
+    end = runner.run(STAYS.amplitude).end_state
+    assert end.t == pytest.approx(limit)
+    on = evaluator.run(STAYS, time_limit_s=limit, series=True, start=end)
+    whole = evaluator.run(STAYS, time_limit_s=2 * limit, series=True)
+    assert on.series['t'][0] == 0.0
+    tail = whole.series['t'] >= limit - 1e-12
+    assert np.allclose(on.series['t'] + limit, whole.series['t'][tail], rtol=0, atol=1e-12)
+    for k in ('x_m', 'x_c'):
+        assert np.allclose(on.series[k], whole.series[k][tail], rtol=0, atol=1e-6), k
+    for k in ('v_m', 'v_c'):
+        assert np.allclose(on.series[k], whole.series[k][tail], rtol=0, atol=1e-3), k
+    assert on.distance_m == pytest.approx(whole.series['x_c'][-1] - end.x_c)
+    assert end.t != 0.0                            # the caller's state is not changed
+
+
+def test_stuck_starts_are_the_continuations_states(rmap):
+    """The start of a drive of P is the continuation's state at the strongest grid value below P
+    that did not cross; a drive of the next grid value from it is that continuation step (it
+    crosses exactly where ``critical_force`` does); the order of the asks changes nothing."""
+    from capsule_ros.analysis.continuation import critical_force
+    from capsule_ros.analysis.drive import StuckStarts, stuck_starts_for
+    step, lo, hi = 1e-3, 0.016, 0.03
+    cf = critical_force(PARAMS, lo, hi, step, rmap=rmap)
+    assert cf['crossed']
+    st = StuckStarts(PARAMS, F, D, lo, step, hi, rmap=rmap)
+    assert st.start_for(lo) == (None, None) and st.start_for(lo - 1e-4) == (None, None)
+    pd, state = st.start_for(lo + 0.4e-3)
+    assert pd == lo and state.x_c > 0.005                  # rocking at the fold, not at rest
+    pd, _ = st.start_for(hi)                                # above the crossing: the last before it
+    assert st.critical == pytest.approx(cf['critical']) and pd == pytest.approx(cf['P_d_before'])
+    for a in (cf['P_d_before'], cf['critical']):
+        p, s0 = st.start_for(a)
+        assert p == pytest.approx(a - step)
+        out = run_drive(PARAMS, Drive(a, F, D), time_limit_s=paper_time_limit(F), rmap=rmap, start=s0)
+        assert out.crossed == (a == cf['critical'])
+    other = StuckStarts(PARAMS, F, D, lo, step, hi, rmap=rmap)
+    _, s1 = other.start_for(lo + 2.5e-3)
+    _, s2 = st.start_for(lo + 2.5e-3)
+    assert s1 == s2
+    assert stuck_starts_for(PARAMS, F, D, lo, step, hi, rmap=rmap) is stuck_starts_for(PARAMS, F, D, lo, step, hi,
+                                                                                       rmap=rmap)
+
+
+def test_stuck_start_and_start_states_refused(rmap, evaluator):
+    from capsule_ros.analysis.drive import StuckStarts, check_one_fold
+    from capsule_ros.model.params import Fold
+    f0 = PARAMS.folds[0]
+    two = CapsuleParams(folds=(f0, Fold(f0.x_b + 0.004, f0.h * 0.3, f0.w)))
+    with pytest.raises(ParameterError, match='one fold, and 2 folds'):
+        check_one_fold(two, 0.0)
+    with pytest.raises(ParameterError, match='more than 100000 values'):
+        StuckStarts(PARAMS, F, D, 0.005, 1e-9, 0.05, rmap=rmap)
+    with pytest.raises(ParameterError, match='step must be > 0'):
+        StuckStarts(PARAMS, F, D, 0.005, 0.0, 0.05, rmap=rmap)
+    with pytest.raises(ParameterError, match='start must be a dynamics State'):
+        evaluator.run(CROSSES, time_limit_s=1.0, start=(0.0, 0.0, 0.0, 0.0))
+    bad = evaluator.dyn.initial_state(0.0)
+    bad.v_c = math.nan
+    with pytest.raises(ParameterError, match='v_c not a finite number'):
+        evaluator.run(CROSSES, time_limit_s=1.0, start=bad)

@@ -36,11 +36,13 @@ from .classify import MotionClass, classify, impacts_per_period
 __all__ = ['ContinuationSettings', 'StepResult', 'Continuation', 'ContinuationRunner', 'pd_grid',
            'continuation', 'critical_force', 'check_forces', 'check_workload', 'check_search',
            'CALIBRATED_FREQUENCY', 'CALIBRATED_DUTY', 'MAX_PERIODS', 'MAX_GRID',
-           'MAX_CONTINUATION_PERIODS', 'MAX_CONTINUATION_TIME']
+           'MAX_CONTINUATION_PERIODS', 'MAX_CONTINUATION_TIME', 'DEFAULT_PD_STEP']
 
 #: defaults chosen by the calibration sweep of docs/sec33.md (scripts/calibrate_sec33.py)
 CALIBRATED_FREQUENCY = 25.0
 CALIBRATED_DUTY = 0.4
+#: the step of P_d of a critical-force search (``capsule-ros critical-force --pd-step``) [N]
+DEFAULT_PD_STEP = 0.2e-3
 
 #: workloads refused before any work starts: periods per value of P_d ...
 MAX_PERIODS = 100_000

@@ -1,4 +1,4 @@
-"""One open-loop drive of eq. (28), run from rest until the capsule crosses the last fold.
+"""One open-loop drive of eq. (28), run from rest (or a given state) until the capsule crosses the last fold.
 
 The evaluator of ``capsule-ros optimize`` (and of the drive maps): a :class:`Drive` (the coil
 driver's ``amplitude``, ``frequency``, ``duty_cycle``) is run on the quasi-static resistance map
@@ -31,6 +31,16 @@ quasi-static); the objective only separates runs that stop at different places.
 The integrator is :class:`~capsule_ros.model.dynamics.Dynamics` with the Sec. 3.3
 continuation's tolerances (:class:`~capsule_ros.analysis.continuation.ContinuationSettings`), so
 a drive and a continuation step of the same ``P_d`` are integrated alike.
+
+**Two starts.**  By default a run starts from rest at ``x0``.  ``start=`` gives it a full state
+instead (``x_m, v_m, x_c, v_c``, stick flag, step hint: a
+:class:`~capsule_ros.model.dynamics.State` at a period start of eq. (28), the phase the
+continuation's states have); its time is taken as 0, so ``time_s`` counts from that state.
+:class:`StuckStarts` gives the paper's start (Sec. 3.3): the steady motion the forward continuation
+in ``P_d`` (:class:`~capsule_ros.analysis.continuation.ContinuationRunner`, one grid from
+``pd_from`` in steps of ``pd_step``) has reached at the fold at the strongest grid value below the
+drive's amplitude that did not cross; :func:`stuck_starts_for` keeps one per process and
+``(params, frequency, duty_cycle, grid)``.
 """
 from __future__ import annotations
 
@@ -46,12 +56,12 @@ from ..model.folds import crossed_position, fold_crossed
 from ..model.params import CapsuleParams, ParameterError
 from ..sim.wave import DRIVER_LIMITS
 from ..validation import finite_float
-from .continuation import MAX_PERIODS, ContinuationSettings
+from .continuation import MAX_PERIODS, ContinuationRunner, ContinuationSettings, check_search
 from .score import drive_work, peak_pressure, pressure_per_sample
 
 __all__ = ['DRIVE_NAMES', 'Drive', 'DriveOutcome', 'DriveEvaluator', 'run_drive', 'evaluator_for',
            'paper_time_limit', 'check_time_limit', 'PAPER_PERIODS', 'SAMPLES_PER_PERIOD',
-           'CHUNK_PERIODS']
+           'CHUNK_PERIODS', 'StuckStarts', 'stuck_starts_for', 'check_one_fold', 'folds_ahead']
 
 #: the coil driver's names of eq. (28)'s parameters, SI (N, Hz, -)
 DRIVE_NAMES = ('amplitude', 'frequency', 'duty_cycle')
@@ -63,6 +73,8 @@ SAMPLES_PER_PERIOD = 20
 CHUNK_PERIODS = 10
 #: evaluators kept by :func:`run_drive` (each holds its map and its stress table)
 _CACHE_SIZE = 4
+#: continuations kept by :func:`stuck_starts_for` (each holds one state per P_d of its grid)
+_STUCK_CACHE_SIZE = 8
 
 
 @dataclass(frozen=True)
@@ -230,19 +242,40 @@ class DriveEvaluator:
         return max(0.0, float(np.max(-self.rmap.at(xs, 'F_x'))))
 
     # ------------------------------------------------------------------ one run
-    def run(self, drive: Drive, *, time_limit_s: float, series: bool = False) -> DriveOutcome:
-        """Open loop from rest at ``x0``, stopped at the crossing of the last fold or the limit.
+    @staticmethod
+    def check_state(start: object):
+        """A copy of the start state ``start`` with its time set to 0 (a run's time counts from it).
+
+        Raises:
+            ParameterError: not a dynamics ``State``, or a value of it not finite.
+        """
+        from ..model.dynamics import State
+        if not isinstance(start, State):
+            raise ParameterError(f'start must be a dynamics State, got {type(start).__name__}')
+        bad = [n for n in ('x_m', 'v_m', 'x_c', 'v_c', 'f_e', 'h')
+               if finite_float(getattr(start, n)) is None]
+        if bad:
+            raise ParameterError(f'start state: {", ".join(bad)} not a finite number')
+        state = start.copy()
+        state.t = 0.0
+        return state
+
+    def run(self, drive: Drive, *, time_limit_s: float, series: bool = False, start=None) -> DriveOutcome:
+        """Open loop from rest at ``x0`` (or from ``start``), stopped at the crossing of the last
+        fold or the limit.
 
         Args:
             drive: the drive.
             time_limit_s: simulation time at which a run that has not crossed stops [s].
             series: keep the samples in the outcome.
+            start: None (rest at ``x0``) or a :class:`~capsule_ros.model.dynamics.State` at a
+                period start of eq. (28), whose time is taken as 0 (e.g. :meth:`StuckStarts.start_for`).
 
         Returns:
             The :class:`DriveOutcome`.
 
         Raises:
-            ParameterError: a bad time limit.
+            ParameterError: a bad time limit or start state.
             DynamicsError: the integration failed.
         """
         if not isinstance(drive, Drive):
@@ -252,7 +285,7 @@ class DriveEvaluator:
         T = 1.0 / f
         n_total = max(1, math.ceil(limit * f - 1e-9))
         sub = np.arange(SAMPLES_PER_PERIOD) / SAMPLES_PER_PERIOD
-        state = self.dyn.initial_state(self.x0)
+        state = self.dyn.initial_state(self.x0) if start is None else self.check_state(start)
         rows: list[np.ndarray] = []
         events: list[np.ndarray] = []
         crossed = False
@@ -327,8 +360,9 @@ def evaluator_for(params: CapsuleParams, rmap=None, x0: float = 0.0) -> DriveEva
 
 
 def run_drive(params: CapsuleParams, drive: Drive, *, time_limit_s: float, rmap=None,
-              x0: float = 0.0, series: bool = False) -> DriveOutcome:
-    """Open loop from rest at ``x0``, stopped at the crossing of the last fold or the limit.
+              x0: float = 0.0, series: bool = False, start=None) -> DriveOutcome:
+    """Open loop from rest at ``x0`` (or from ``start``), stopped at the crossing of the last fold
+    or the limit.
 
     The evaluator is :func:`evaluator_for`'s (built once per process and parameter set).
 
@@ -340,11 +374,111 @@ def run_drive(params: CapsuleParams, drive: Drive, *, time_limit_s: float, rmap=
         rmap: the resistance map of ``params`` (None: loaded or built, model G).
         x0: the head-centre position at rest at t = 0 [m].
         series: keep the samples in the outcome.
+        start: None (rest at ``x0``) or a full start state (:meth:`DriveEvaluator.run`).
 
     Returns:
         The :class:`DriveOutcome`.
 
     Raises:
-        ParameterError: bad parameters, drive or time limit.
+        ParameterError: bad parameters, drive, time limit or start state.
     """
-    return evaluator_for(params, rmap, x0).run(drive, time_limit_s=time_limit_s, series=series)
+    return evaluator_for(params, rmap, x0).run(drive, time_limit_s=time_limit_s, series=series,
+                                               start=start)
+
+
+# ------------------------------------------------------------------ the paper's start
+def folds_ahead(params: CapsuleParams, x0: float) -> int:
+    """How many folds of ``params`` are not yet crossed at ``x0``."""
+    return sum(not fold_crossed(params, f, x0) for f in params.folds)
+
+
+def check_one_fold(params: CapsuleParams, x0: float) -> None:
+    """The paper's start is for one fold: refuse parameters with more than one fold ahead of ``x0``.
+
+    Raises:
+        ParameterError: no fold or more than one fold ahead of ``x0``.
+    """
+    n = folds_ahead(params, x0)
+    if n != 1:
+        raise ParameterError(f"the stuck start is the paper's method for one fold, and {n} folds are "
+                             f'ahead of x0 = {x0:g} m: use the start from rest for a course')
+
+
+class StuckStarts:
+    """The paper's forward continuation in ``P_d`` at one ``(frequency, duty_cycle)`` (Sec. 3.3), as
+    start states for drives.
+
+    The continuation (:class:`~capsule_ros.analysis.continuation.ContinuationRunner`, the one
+    ``critical_force(..., coarse_step=0)`` runs: 300 periods per value from rest at ``x0``, each
+    value from the final state of the one before, the crossing tested at period starts) runs over
+    ``pd_from, pd_from + pd_step, ... <= pd_to`` lazily, as far as a drive asks, and stops at its
+    first crossing (``critical``).  Its states are deterministic, so the order of the asks does
+    not matter.
+
+    Args:
+        params: the capsule, tissue and ONE fold ahead of ``x0`` (:func:`check_one_fold`).
+        frequency, duty_cycle: the drive's eq. (28) shape.
+        pd_from, pd_step, pd_to: the grid of ``P_d`` [N] (``pd_to``: the largest amplitude asked).
+        x0: the rest position the continuation starts from [m].
+        rmap: the resistance map (None: loaded or built, model G).
+
+    Raises:
+        ParameterError: more than one fold, a bad grid (``continuation.check_search``).
+    """
+
+    def __init__(self, params: CapsuleParams, frequency: float, duty_cycle: float, pd_from: float,
+                 pd_step: float, pd_to: float, *, x0: float = 0.0, rmap=None) -> None:
+        check_one_fold(params, x0)
+        settings = ContinuationSettings(frequency=frequency, duty=duty_cycle, x0=x0)
+        self.grid = check_search(pd_from, pd_to, pd_step, 0.0, settings)
+        self.runner = ContinuationRunner(params, settings, rmap)
+        #: the end state at ``grid[i]`` for each value run so far (none of them crossed)
+        self.states: list = []
+        #: the first grid value that crossed (None: none so far)
+        self.critical: float | None = None
+
+    def start_for(self, amplitude: float) -> tuple[float | None, Any]:
+        """The start of a drive of ``amplitude``: ``(P_d, state)`` of the strongest grid value
+        strictly below ``amplitude`` that did not cross (at or above the continuation's crossing:
+        the last value before it); ``(None, None)`` -- from rest at ``x0``, as the
+        continuation's first value -- if there is none (``amplitude <= pd_from``, or the first
+        value crossed).
+
+        Raises:
+            DynamicsError: the integration failed.
+        """
+        need = int(np.searchsorted(self.grid, amplitude, side='left'))
+        while len(self.states) < need and self.critical is None:
+            step = self.runner.run(float(self.grid[len(self.states)]))
+            if step.crossed:
+                self.critical = step.P_d
+            else:
+                self.states.append(step.end_state)
+        k = min(need, len(self.states))
+        if k == 0:
+            return None, None
+        return float(self.grid[k - 1]), self.states[k - 1].copy()
+
+
+_stuck: OrderedDict[tuple, StuckStarts] = OrderedDict()
+
+
+def stuck_starts_for(params: CapsuleParams, frequency: float, duty_cycle: float, pd_from: float,
+                     pd_step: float, pd_to: float, *, x0: float = 0.0, rmap=None) -> StuckStarts:
+    """The :class:`StuckStarts` of these arguments, kept for the next call (the last few): a study
+    at fixed frequency and duty cycle runs one continuation per process.
+
+    Raises:
+        ParameterError: as :class:`StuckStarts`.
+    """
+    key = (params, None if rmap is None else id(rmap), float(x0), float(frequency), float(duty_cycle),
+           float(pd_from), float(pd_step), float(pd_to))
+    st = _stuck.get(key)
+    if st is None:
+        st = StuckStarts(params, frequency, duty_cycle, pd_from, pd_step, pd_to, x0=x0, rmap=rmap)
+        _stuck[key] = st                 # holds rmap: its id stays unique while cached
+        while len(_stuck) > _STUCK_CACHE_SIZE:
+            _stuck.popitem(last=False)
+    else:
+        _stuck.move_to_end(key)
+    return st
