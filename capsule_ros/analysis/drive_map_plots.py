@@ -11,7 +11,7 @@ import numpy as np
 
 from .drive_maps import MapArrays
 from .figures import pyplot, save
-from .sec33_plots import _edges, axis_unit
+from .sec33_plots import axis_unit, cell_edges
 
 __all__ = ['plot_drive_map', 'plot_drive_curve', 'boundary_segments', 'BOUNDARY_COLOUR']
 
@@ -72,7 +72,7 @@ def plot_drive_map(arrays: MapArrays, path: str | Path, title: str = '') -> Path
     plt = pyplot()
     (nx, ny), (fx, xlabel), (fy, ylabel) = arrays.crossed.shape, *map(axis_unit, arrays.names)
     x, y = arrays.axes[0] * fx, arrays.axes[1] * fy
-    xe, ye = _edges(x), _edges(y)
+    xe, ye = cell_edges(x), cell_edges(y)
     X, Y = np.meshgrid(x, y, indexing='ij')
     segs = boundary_segments(xe, ye, arrays.crossed)
     fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.0))

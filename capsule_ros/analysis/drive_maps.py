@@ -35,7 +35,7 @@ from . import continuation as _cont
 from .continuation import CALIBRATED_DUTY, CALIBRATED_FREQUENCY, pd_grid
 from .drive import DRIVE_NAMES, Drive, DriveEvaluator, check_time_limit, paper_time_limit, run_drive
 from .sweep_csv import SweepCSV
-from .sweeps import _masked, sweep_axis, vary_names
+from .sweeps import shared_params, sweep_axis, vary_names
 from .tasks import Finished, Task, iter_sweep, vary_params
 
 __all__ = ['MAP_FORMAT', 'MAP_COLUMNS', 'OUTCOME_COLUMNS', 'DEFAULT_DRIVE', 'MAX_POINTS',
@@ -252,7 +252,7 @@ class DriveMap:
                     p = vary_params(p, name, v, index)
             self.tasks.append(Task(point, drive_point_task, (p, d, float(self.time_limit_s), float(self.x0))))
         stored = {'format': MAP_FORMAT, 'vary': self.names,
-                  'params': _masked(self.flat, [n for n in self.names if n not in DRIVE_NAMES], index),
+                  'params': shared_params(self.flat, [n for n in self.names if n not in DRIVE_NAMES], index),
                   'drive': fixed, 'time_limit_s': float(self.time_limit_s), 'x0': float(self.x0)}
         self.out = SweepCSV(self.csv, tuple(self.names) + MAP_COLUMNS, self.names, stored,
                             resume=self.resume, check=check_map_row)

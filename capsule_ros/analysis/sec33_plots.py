@@ -13,7 +13,7 @@ from .continuation import Continuation
 from .figures import plot_motion, pyplot, save
 
 __all__ = ['plot_bifurcation', 'plot_critical_force', 'plot_critical_map', 'plot_portraits',
-           'plot_crossing', 'axis_unit']
+           'plot_crossing', 'axis_unit', 'cell_edges']
 
 #: how a dotted parameter is drawn: (factor from SI, axis label)
 _UNITS = {
@@ -108,7 +108,7 @@ def plot_critical_force(name: str, values: Sequence[float], results: Sequence[Ma
     return save(fig, path, dpi=100)
 
 
-def _edges(v: np.ndarray) -> np.ndarray:
+def cell_edges(v: np.ndarray) -> np.ndarray:
     """Cell edges around grid values ``v`` (midpoints; half a step beyond the ends)."""
     if v.size == 1:
         return np.array([v[0] - 0.5, v[0] + 0.5])
@@ -138,7 +138,7 @@ def plot_critical_map(names: Sequence[str], xs: Sequence[float], ys: Sequence[fl
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     span = max(hi - lo, 1e-9)
     vmin = lo - 0.15 * span
-    mesh = ax.pcolormesh(_edges(x), _edges(y), np.ma.masked_invalid(z).T, cmap='Greys',
+    mesh = ax.pcolormesh(cell_edges(x), cell_edges(y), np.ma.masked_invalid(z).T, cmap='Greys',
                          vmin=vmin, vmax=hi + 0.25 * span, shading='flat')
     cbar = fig.colorbar(mesh, ax=ax, pad=0.02)
     cbar.set_label('critical driven force $P_d$ [mN]')
@@ -146,7 +146,7 @@ def plot_critical_map(names: Sequence[str], xs: Sequence[float], ys: Sequence[fl
     n = max(x.size, y.size)
     text = n <= 16
     ms = max(1.5, min(8.0, 120.0 / n))
-    dy = (np.diff(_edges(y)) * 0.22)[None, :] * np.ones_like(X) if text else 0.0
+    dy = (np.diff(cell_edges(y)) * 0.22)[None, :] * np.ones_like(X) if text else 0.0
     for f in ('period-1', 'period-2', 'other', 'irregular', 'none'):
         sel = (fam == f) & np.isfinite(z)
         if sel.any():

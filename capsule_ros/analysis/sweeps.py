@@ -24,7 +24,8 @@ from .tasks import Finished, Task, continuation_task, iter_sweep, map_tasks, stu
 
 __all__ = ['BIFURCATION_HEADER', 'CRITICAL_HEADER', 'MAP_COLUMNS', 'VARY_NAMES', 'SWEEP_FORMAT',
            'vary_names', 'sweep_axis', 'run_continuation', 'bifurcation_rows', 'write_bifurcation_csv',
-           'portrait_series', 'crossing_pair', 'CriticalForceSweep', 'FAILED_RESULT']
+           'portrait_series', 'crossing_pair', 'CriticalForceSweep', 'FAILED_RESULT',
+           'shared_params']
 
 BIFURCATION_HEADER = ('P_d', 'label', 'period', 'front', 'rear', 'crossed', 'k', 't', 'x_r',
                       'v_r', 'x_c', 'v_c')
@@ -149,7 +150,7 @@ def crossing_pair(params: CapsuleParams, cont: Continuation, settings: Continuat
 
 
 # ------------------------------------------------------------------ critical-force
-def _masked(flat: Mapping[str, Any], names: Sequence[str], index: int) -> dict[str, Any]:
+def shared_params(flat: Mapping[str, Any], names: Sequence[str], index: int) -> dict[str, Any]:
     """The parameters a sweep's points share: the varied entries blanked."""
     out = dict(flat)
     for name in names:
@@ -195,7 +196,7 @@ class CriticalForceSweep:
         header = (tuple(self.names) + MAP_COLUMNS) if self.two_d else CRITICAL_HEADER
         keys = self.names if self.two_d else ['value']
         stored = {'format': SWEEP_FORMAT, 'vary': self.names,
-                  'params': _masked(self.flat, self.names, index),
+                  'params': shared_params(self.flat, self.names, index),
                   'settings': asdict(self.settings), 'search': self.search,
                   'paper_labels': self.paper_labels}
         self.out = SweepCSV(self.csv, header, keys, stored, resume=self.resume)

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ['register', 'add_arguments', 'run', 'report']
+__all__ = ['register', 'add_arguments', 'run', 'report', 'RunWatcher']
 
 #: sim seconds of the run after the last fold is cleared (the capsule back at cruise)
 AFTER_CROSSING = 1.0
@@ -77,7 +77,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f'ROS_DOMAIN_ID, {DOMAIN_IDS[0]}-{DOMAIN_IDS[1]} (default: $ROS_DOMAIN_ID, else a free one)')
 
 
-class _Watcher:
+class RunWatcher:
     """An rclpy node of this process: follows capsule/state and ends the simulation on time."""
 
     def __init__(self, domain_id: int, lockstep: bool = False) -> None:
@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         group.start_all(['recorder', 'simulator', 'coil_driver'])
         group.start('fold_climber', {'max_speed': CLIMBER_MAX_SPEED})
-        watcher = _Watcher(domain, lockstep=args.lockstep)
+        watcher = RunWatcher(domain, lockstep=args.lockstep)
         watcher.clear_x = finish
         state = {'ending': False, 'last_report': 0.0}
 

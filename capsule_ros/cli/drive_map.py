@@ -14,9 +14,9 @@ import sys
 import time
 
 from ..model.params import ParameterError
-from .common import add_config
+from .common import add_config, add_course, params_and_start
 from .options import finite, positive
-from .sec33 import _add_scheduler, _check_outputs, _Progress, _scheduler
+from .sweep_options import Progress, add_scheduler, check_outputs, scheduler_from
 
 __all__ = ['register', 'cmd_map']
 
@@ -58,35 +58,6 @@ def _drive(args, names):
         raise ParameterError(f'the fixed drive: {exc}') from None
 
 
-def _params(args):
-    """``(params, x0, what)``: the model parameters of ``--config`` or ``--course`` with ``--set``,
-    the start (the file's ``initial_position``) and a few words naming them."""
-    import tempfile
-    from pathlib import Path
-
-    from ..config import default_config_path, load_capsule_params, parse_overrides
-    from ..courses import course_from, load_course
-    if args.course and args.config:
-        raise ParameterError('give --config or --course, not both')
-    overrides = parse_overrides(args.set)
-    if args.course:
-        course = course_from(args.course)
-        with tempfile.TemporaryDirectory(prefix='capsule-ros-map-') as tmp:
-            path = course.write(Path(tmp) / 'course.yaml')
-            params = load_capsule_params(path, overrides)
-        what = (f'course {course.preset}:{course.seed}:{course.length_m:g}' if course.preset
-                else f'course {args.course}')
-        return params, course.initial_position, f'{what} ({_folds(params)})'
-    path = Path(args.config) if args.config else default_config_path()
-    params = load_capsule_params(path, overrides)
-    return params, load_course(path).initial_position, f'{path.name} ({_folds(params)})'
-
-
-def _folds(params) -> str:
-    n = len(params.folds)
-    return f'{n} fold{"" if n == 1 else "s"}'
-
-
 def cmd_map(args) -> int:
     """Run the map, write its CSV (and plot); 0, 1 when every point failed or the cluster was lost,
     130 interrupted, 2 (by ``main``) bad input."""
@@ -100,11 +71,11 @@ def cmd_map(args) -> int:
     if len(set(names)) != len(names):
         raise ParameterError(f'--vary {names[0]} is given twice: vary two different names')
     drive = _drive(args, names)
-    params, x0, what_params = _params(args)
-    scheduler = _scheduler(args)
+    params, x0, what_params = params_and_start(args)
+    scheduler = scheduler_from(args)
     if scheduler is None:
         check_jobs(args.jobs)
-    _check_outputs(args, '--csv', '--plot')
+    check_outputs(args, '--csv', '--plot')
     dmap = DriveMap(params.to_flat(), axes, drive, args.time_limit, args.csv, resume=args.resume,
                     x0=x0)                                            # refuses, writes nothing
     n_all = len(dmap.tasks)
@@ -152,7 +123,7 @@ def _run(args, dmap, todo, scheduler, what, resumed, t0) -> None:
     from ..analysis.executors import open_executor
     with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where):
         print(f'{what}; on {where}{resumed}', file=sys.stderr, flush=True)
-        bar = _Progress(len(todo), args.quiet)
+        bar = Progress(len(todo), args.quiet)
 
         def on_point(done, fin, res, error):
             at = ', '.join(f'{n} = {v:.6g}' for n, v in zip(dmap.names, fin.task.tag))
@@ -171,10 +142,7 @@ def register(sub) -> None:
     p = sub.add_parser('map', help='speed and energy map: mean speed, cost of transport and crossing of an '
                                    'open-loop drive over one or two drive or model parameters (docs/maps.md)')
     add_config(p)
-    p.add_argument('--course', metavar='FILE|PRESET:SEED[:LENGTH]',
-                   help='instead of --config: a course (capsule-ros course; docs/courses.md), its file or a '
-                        'preset, seed and length in m (default 0.2), e.g. jejunum:7:0.2; the map crosses its '
-                        'last fold from its initial_position')
+    add_course(p, 'the map crosses its last fold from its initial_position')
     p.add_argument('--vary', nargs=4, action='append', required=True, metavar=('NAME', 'FROM', 'TO', 'STEP'),
                    help='what a point changes (SI): ' + ', '.join(DRIVE_NAMES) + ' (the coil driver\'s), or a '
                         'model parameter as critical-force --vary takes it (folds.height, tissue.friction, '
@@ -193,7 +161,7 @@ def register(sub) -> None:
                         f'{PAPER_PERIODS / DEFAULT_DRIVE.frequency:g} s at {DEFAULT_DRIVE.frequency:g} Hz)')
     p.add_argument('--jobs', type=int, default=0, metavar='N',
                    help='worker processes without --scheduler (default: the core count)')
-    _add_scheduler(p)
+    add_scheduler(p)
     p.add_argument('--csv', required=True, metavar='OUT.csv',
                    help='CSV, one row per point as it finishes: NAME[,NAME2],' + ','.join(MAP_COLUMNS)
                         + ' (settings in OUT.csv.settings.json)')

@@ -161,7 +161,7 @@ def _run(task: CourseTask) -> dict[str, Any]:
     from ..nodegroup import NodeGroup, group_overrides, merge_overrides
     from ..processes import fresh_domain_id
     from ..sim.contract import EXECUTABLES, RECORDER_NODE, SIMULATOR_NODE
-    from .demo import _Watcher
+    from .demo import RunWatcher
 
     out = Path(task.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -195,7 +195,7 @@ def _run(task: CourseTask) -> dict[str, Any]:
             group.start(name, dict(task.controller_params))
         else:
             group.start_command(list(task.controller), name=Path(name).name)
-        watcher = _Watcher(domain, lockstep=True)
+        watcher = RunWatcher(domain, lockstep=True)
         watcher.clear_x = finish_x
         ending = [False]
 
@@ -256,8 +256,9 @@ def _parse_params(items: list[str]) -> tuple[tuple[str, Any], ...]:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Run the courses, print the table; 0 (every course has its row, finished or not), 2 bad options."""
     from ..analysis.evaluate import format_table, plot_courses, write_csv
-    from ..analysis.executors import ClusterLost, check_jobs, open_executor, parse_scheduler
+    from ..analysis.executors import ClusterLost, check_jobs, open_executor
     from ..analysis.tasks import Task, iter_sweep
+    from .sweep_options import scheduler_from
 
     controller = controller_command(args.controller)
     params = _parse_params(args.param)
@@ -274,7 +275,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.control_period is not None:
         from ..sim.lockstep import check_period
         check_period(args.control_period, 1000.0)
-    scheduler = parse_scheduler(args.scheduler) if args.scheduler else None
+    scheduler = scheduler_from(args)
     jobs = min(check_jobs(args.jobs), len(seeds)) if scheduler is None else 1
     for opt in (args.csv, args.plot):
         if opt and not Path(opt).resolve().parent.is_dir():

@@ -14,10 +14,9 @@ import sys
 import time
 
 from ..model.params import ParameterError
-from .common import add_config
-from .drive_map import _params
+from .common import add_config, add_course, params_and_start
 from .options import finite, integer, positive
-from .sec33 import _add_scheduler, _check_outputs, _Progress, _scheduler
+from .sweep_options import Progress, add_scheduler, check_outputs, scheduler_from
 
 __all__ = ['register', 'cmd_optimize']
 
@@ -71,12 +70,12 @@ def cmd_optimize(args) -> int:
         raise ParameterError('--resume needs --storage (the file the study is kept in)')
     if args.storage:
         check_storage(args.storage)
-    params, x0, what = _params(args)
+    params, x0, what = params_and_start(args)
     settings = _settings(args, params, x0)
-    scheduler = _scheduler(args)
+    scheduler = scheduler_from(args)
     if scheduler is None:
         check_jobs(args.jobs)
-    _check_outputs(args, '--csv', '--plot')
+    check_outputs(args, '--csv', '--plot')
     study, resumed = open_study(settings, args.storage, args.resume)
     have = sum(t.state.is_finished() for t in counted_trials(study))
     t0 = time.perf_counter()
@@ -91,7 +90,7 @@ def cmd_optimize(args) -> int:
     try:
         with open_executor(scheduler, args.jobs, worker_wait=args.worker_wait) as (ex, where):
             print(f'{head}; on {where}', file=sys.stderr, flush=True)
-            bar = _Progress(todo, args.quiet)
+            bar = Progress(todo, args.quiet, unit='trial')
             count = [0]
 
             def on_trial(number, res):
@@ -156,10 +155,7 @@ def register(sub) -> None:
                                         'that cross a fold or a course: time, energy, peak pressure, amplitude '
                                         '(docs/optimize.md)')
     add_config(p)
-    p.add_argument('--course', metavar='FILE|PRESET:SEED[:LENGTH]',
-                   help='instead of --config: a course (capsule-ros course; docs/courses.md), its file or a '
-                        'preset, seed and length in m (default 0.2), e.g. jejunum:0:0.1; a drive must cross its '
-                        'last fold from its initial_position')
+    add_course(p, 'a drive must cross its last fold from its initial_position')
     p.add_argument('--objectives', default=','.join(DEFAULT_OBJECTIVES), metavar='A,B',
                    help='what is minimised, comma-separated: ' + ', '.join(
                        f'{n} ({u})' for n, (u, _, _) in OBJECTIVES.items())
@@ -184,7 +180,7 @@ def register(sub) -> None:
                         f'{PAPER_PERIODS} periods of each drive\'s frequency)')
     p.add_argument('--jobs', type=int, default=1, metavar='N',
                    help='worker processes without --scheduler (default 1: this process; 0: the core count)')
-    _add_scheduler(p)
+    add_scheduler(p)
     p.add_argument('--storage', metavar='FILE',
                    help='keep the study in this file (an optuna journal) as it runs: it survives a kill '
                         '(default: in memory)')

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -17,7 +16,8 @@ from pathlib import Path
 from ..analysis.sweeps import BIFURCATION_HEADER, CRITICAL_HEADER, MAP_COLUMNS, SWEEP_FORMAT, VARY_NAMES
 from ..model.params import ParameterError
 from .common import add_config, params_from_args
-from .options import finite, positive, within
+from .options import finite, positive
+from .sweep_options import Progress, add_scheduler, check_outputs, scheduler_from
 
 __all__ = ['register', 'cmd_bifurcation', 'cmd_critical_force', 'BIFURCATION_HEADER', 'CRITICAL_HEADER',
            'MAP_COLUMNS', 'SWEEP_FORMAT', 'VARY_NAMES']
@@ -40,17 +40,6 @@ def _add_excitation(p: argparse.ArgumentParser) -> None:
     p.add_argument('--atol', type=positive, default=1e-9, help='integrator atol (default 1e-9)')
 
 
-def _add_scheduler(p: argparse.ArgumentParser) -> None:
-    from ..analysis.executors import WORKER_WAIT
-    p.add_argument('--scheduler', metavar='ADDRESS',
-                   help='run the tasks on a Dask cluster: tcp://HOST:PORT of a running scheduler, '
-                        'or local:N for a local cluster of N worker processes (default: none)')
-    p.add_argument('--worker-wait', type=within(0.1, 86400.0), default=WORKER_WAIT, metavar='S',
-                   help='with --scheduler: seconds without any worker in the cluster after which '
-                        f'the outstanding points fail (default {WORKER_WAIT:g}; the scheduler would '
-                        'keep them waiting for ever)')
-
-
 def _settings(args):
     from ..analysis.continuation import ContinuationSettings
     return ContinuationSettings(frequency=args.frequency, duty=args.duty, n_periods=args.periods,
@@ -58,36 +47,11 @@ def _settings(args):
                                 atol=args.atol)
 
 
-def _check_outputs(args, *options: str) -> None:
-    """Refuse, before any work, an output file that cannot be written (a directory, a
-    parent that is a file or not writable)."""
-    for option in options:
-        value = getattr(args, option.lstrip('-').replace('-', '_'), None)
-        if not value:
-            continue
-        path = Path(value)
-        if path.is_dir():
-            raise ParameterError(f'{option} {value}: is a directory')
-        parent = path.parent
-        while not parent.exists() and parent != parent.parent:
-            parent = parent.parent          # the first existing ancestor (parents are created)
-        if not parent.is_dir():
-            raise ParameterError(f'{option} {value}: {parent} is not a directory')
-        if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and
-                                                        not os.access(path, os.W_OK)):
-            raise ParameterError(f'{option} {value}: not writable')
-
-
-def _scheduler(args):
-    from ..analysis.executors import parse_scheduler
-    return parse_scheduler(args.scheduler) if args.scheduler else None
-
-
 # ------------------------------------------------------------------ bifurcation
 def _run_continuation(args, params, grid, settings):
     """The continuation: in this process with progress lines, or as one task on a cluster."""
     from ..analysis.sweeps import run_continuation
-    scheduler = _scheduler(args)
+    scheduler = scheduler_from(args)
     if scheduler is not None:
         from ..analysis.executors import open_executor
         with open_executor(scheduler, worker_wait=args.worker_wait) as (ex, where):
@@ -117,8 +81,8 @@ def cmd_bifurcation(args) -> int:
     check_forces(args.pd_from, args.pd_to, settings)
     grid = pd_grid(args.pd_from, args.pd_to, args.pd_step)
     check_workload(grid.size, settings)
-    _scheduler(args)                        # a bad address is refused before any work
-    _check_outputs(args, '--csv', '--plot', '--portrait-plot', '--crossing-plot')
+    scheduler_from(args)                        # a bad address is refused before any work
+    check_outputs(args, '--csv', '--plot', '--portrait-plot', '--crossing-plot')
     fold = next_fold(params, settings.x0)
     print(f'fold x_b = {fold.x_b * 1e3:g} mm, h = {fold.h * 1e3:g} mm, w = {fold.w * 1e3:g} mm: '
           f'crossed when x_c > {crossed_position(params, fold) * 1e3:.3f} mm; '
@@ -175,37 +139,6 @@ def _axis(vary: list[str]):
         raise ParameterError(f'--vary {name}: {exc}') from None
 
 
-class _Progress:
-    """A tqdm bar on stderr when it is a terminal, else one line per finished point."""
-
-    def __init__(self, total: int, quiet: bool) -> None:
-        self.quiet, self.bar = quiet, None
-        if not quiet and total and sys.stderr.isatty():
-            import shutil
-
-            from tqdm import tqdm
-            try:                        # a terminal that reports no size gets 80 x 24
-                size = os.get_terminal_size(sys.stderr.fileno())
-            except (OSError, ValueError):
-                size = os.terminal_size((0, 0))
-            if not (size.columns and size.lines):
-                size = shutil.get_terminal_size()
-            self.bar = tqdm(total=total, file=sys.stderr, unit='point', ncols=size.columns,
-                            nrows=size.lines)
-
-    def update(self, line: str, failed: bool) -> None:
-        if self.bar is not None:
-            self.bar.update(1)
-            if failed:
-                self.bar.write(line, file=sys.stderr)
-        elif not self.quiet:
-            print(line, file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def cmd_critical_force(args) -> int:
     from ..analysis.continuation import check_search
     from ..analysis.executors import ClusterLost, check_jobs
@@ -218,10 +151,10 @@ def cmd_critical_force(args) -> int:
     params = params_from_args(args)
     settings = _settings(args)
     check_search(args.pd_from, args.pd_to, args.pd_step, args.coarse_step, settings)
-    scheduler = _scheduler(args)
+    scheduler = scheduler_from(args)
     if scheduler is None:
         check_jobs(args.jobs)
-    _check_outputs(args, '--csv', '--plot')
+    check_outputs(args, '--csv', '--plot')
     search = {'pd_from': args.pd_from, 'pd_to': args.pd_to, 'pd_step': args.pd_step,
               'coarse_step': args.coarse_step}
     sweep = CriticalForceSweep(params.to_flat(), axes, settings, search, args.csv,
@@ -261,7 +194,7 @@ def _sweep(args, sweep, todo, scheduler, what, resumed, t0) -> None:
               f'step {args.pd_step * 1e3:g} mN'
               + (f' (coarse {args.coarse_step * 1e3:g} mN)' if args.coarse_step else '')
               + f', on {where}{resumed}', file=sys.stderr, flush=True)
-        bar = _Progress(len(todo), args.quiet)
+        bar = Progress(len(todo), args.quiet)
 
         def on_point(done, fin, res, error):
             crit = res['critical']
@@ -299,7 +232,7 @@ def register(sub) -> None:
     p.add_argument('--step', dest='pd_step', type=positive, required=True, metavar='DPD',
                    help='P_d step [N]')
     _add_excitation(p)
-    _add_scheduler(p)
+    add_scheduler(p)
     p.add_argument('--csv', metavar='OUT.csv', help='CSV: ' + ','.join(BIFURCATION_HEADER))
     p.add_argument('--plot', metavar='OUT.png', help='bifurcation diagram')
     p.add_argument('--paper-labels', action='store_true',
@@ -337,7 +270,7 @@ def register(sub) -> None:
     _add_excitation(p)
     p.add_argument('--jobs', type=int, default=0, metavar='N',
                    help='worker processes without --scheduler (default: the core count)')
-    _add_scheduler(p)
+    add_scheduler(p)
     p.add_argument('--csv', required=True, metavar='OUT.csv',
                    help='CSV, one row per point as it finishes: ' + ','.join(CRITICAL_HEADER)
                         + '; for a map: NAME1,NAME2,' + ','.join(MAP_COLUMNS)
