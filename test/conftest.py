@@ -112,6 +112,7 @@ QUICK_MODULES = {
     'test_sim_pacing.py', 'test_sim_runner.py', 'test_sim_wave.py', 'test_launch_args.py', 'test_sweep.py',
     'test_bag_hostile.py', 'test_cli_refusals.py', 'test_fuzz_surfaces.py', 'test_hostile_model.py', 'test_render.py',
     'test_interface_doc.py', 'test_gym.py', 'test_run_info.py', 'test_namespaces.py',
+    'test_drive.py', 'test_drive_map.py', 'test_optimize.py', 'test_score.py', 'test_courses.py',
 }
 #: tests of the modules above that start ROS processes (the full suite runs them)
 QUICK_WITHOUT = (
