@@ -222,6 +222,62 @@ def test_least_crossing_amplitude_at_25_hz_against_critical_force():
     assert not cont.steps[-1].crossed
 
 
+def test_from_the_stuck_state_the_least_crossing_amplitude_is_critical_force():
+    """THE CHECK of issue M-1 with the paper's start: on the default fold at 25 Hz, D = 0.4, every
+    trial started from the forward continuation's steady motion at the fold (``start='stuck'``,
+    from the range's low end 5 mN in critical-force's step), the least amplitude that crosses
+    (objective amplitude, TPE, 100 trials) is within one P_d step of ``critical_force`` of the
+    same grid; the drives that do not cross are those below it, and from rest the same study's
+    least crossing amplitude is more than a step lower (the 20.8 against 23.8 mN of
+    docs/optimize.md).  The continuation's start states: its first value from rest, each later
+    one from the state before; above the crossing, the last steady state before it."""
+    from capsule_ros.analysis.continuation import DEFAULT_PD_STEP, ContinuationSettings, critical_force
+    p = CapsuleParams()
+    ranges = {'amplitude': (0.005, 0.03), 'frequency': (25.0, 25.0), 'duty_cycle': (0.4, 0.4)}
+    s = OptimizeSettings(p.to_flat(), objectives=('amplitude',), ranges=ranges, start='stuck')
+    assert s.pd_step == DEFAULT_PD_STEP
+    rows, front, study = _front(s, 100)
+    best = front[0]['amplitude']
+    cf = critical_force(p, 0.005, 0.03, DEFAULT_PD_STEP, ContinuationSettings(frequency=25.0, duty=0.4))
+    assert cf['crossed']
+    assert abs(best - cf['critical']) <= DEFAULT_PD_STEP + 1e-12
+    # below the continuation's last steady value nothing crosses (above the critical force a few
+    # drives do not either: from that state they settle into a motion that stays, at 25.4 mN)
+    assert not any(r['crossed'] for r in rows if r['amplitude'] <= cf['P_d_before'])
+    starts = {t.user_attrs['outcome']['start_P_d'] for t in study.get_trials(deepcopy=False)
+              if t.params['amplitude'] > cf['critical']}
+    assert starts == {cf['P_d_before']}     # above the crossing: the last steady state
+    rest = OptimizeSettings(p.to_flat(), objectives=('amplitude',), ranges=ranges)
+    assert _front(rest, 100)[1][0]['amplitude'] < cf['critical'] - DEFAULT_PD_STEP
+
+
+def test_a_resumed_study_keeps_its_start(tmp_path, capsys):
+    argv = ['optimize', '--trials', '4', '--batch', '2', '--quiet', '--objectives', 'amplitude',
+            '--frequency', '25', '25', '--duty-cycle', '0.4', '0.4', '--amplitude', '0.02', '0.03']
+    stuck = ['--start', 'stuck', '--pd-step', '1e-3']
+    path = tmp_path / 's.journal'
+    assert cli_main(*argv, '--trials', '2', *stuck, '--storage', path) == 0
+    capsys.readouterr()
+    assert cli_main(*argv, '--storage', path, '--resume') == 2           # from rest: another study
+    err = capsys.readouterr().err
+    assert 'other settings' in err and 'start' in err
+    assert cli_main(*argv, '--start', 'stuck', '--storage', path, '--resume') == 2     # another step
+    assert 'pd_step' in capsys.readouterr().err
+    resumed, full = tmp_path / 'resumed.csv', tmp_path / 'full.csv'
+    assert cli_main(*argv, *stuck, '--storage', path, '--resume', '--csv', resumed) == 0
+    assert 'from the stuck state' in capsys.readouterr().err
+    assert cli_main(*argv, *stuck, '--csv', full) == 0
+    assert csv_rows(resumed) == csv_rows(full) and csv_rows(full)
+
+
+def test_the_start_is_part_of_a_studys_settings():
+    rest = OptimizeSettings(FLAT).identity()
+    assert 'start' not in rest and 'pd_step' not in rest      # a study from rest is as before --start
+    stuck = OptimizeSettings(FLAT, start='stuck', pd_step=1e-3).identity()
+    assert stuck['start'] == 'stuck' and stuck['pd_step'] == 1e-3
+    assert {k: v for k, v in stuck.items() if k not in ('start', 'pd_step')} == rest
+
+
 # ------------------------------------------------------------------ the command
 def test_the_command_writes_the_front_csv_and_plot(tmp_path, capsys):
     out, png = tmp_path / 'front.csv', tmp_path / 'front.png'
@@ -260,6 +316,11 @@ def test_the_command_writes_the_front_csv_and_plot(tmp_path, capsys):
     (['--set', 'folds.position=[-0.1]'], 'past every fold'),
     (['--sampler', 'cmaes'], 'invalid choice'),
     (['--time-limit', '0'], 'time-limit'),
+    (['--start', 'stuck', '--course', 'jejunum:0:0.1'], 'for one fold'),
+    (['--start', 'stuck', '--pd-step', '0'], '--pd-step'),
+    (['--start', 'stuck', '--pd-step', '1e-9'], 'more than 100000 values'),
+    (['--pd-step', '1e-3'], 'give --start stuck'),
+    (['--start', 'paper'], 'invalid choice'),
 ])
 def test_bad_input_is_refused_in_one_line(tmp_path, capsys, monkeypatch, args, words):
     monkeypatch.chdir(tmp_path)

@@ -2,8 +2,12 @@
 
 A *trial* is one :class:`~capsule_ros.analysis.drive.Drive` (``amplitude``, ``frequency``,
 ``duty_cycle`` drawn from the :class:`OptimizeSettings`' ranges) run by
-:func:`~capsule_ros.analysis.drive.run_drive` from rest until the tail passes the last fold or the
-time limit.  Its objectives (:data:`OBJECTIVES`, all minimised) are ``time`` (the crossing time),
+:func:`~capsule_ros.analysis.drive.run_drive` until the tail passes the last fold or the time
+limit, from rest (``start='rest'``) or (``start='stuck'``, one fold) from the steady motion the
+paper's forward continuation in ``P_d`` reaches at the fold
+(:class:`~capsule_ros.analysis.drive.StuckStarts`: from the amplitude range's low end in steps of
+``pd_step``, the state of the strongest grid value below the trial's amplitude that did not
+cross).  Its objectives (:data:`OBJECTIVES`, all minimised) are ``time`` (the crossing time),
 ``energy`` (the drive's work), ``peak_pressure`` (the largest tissue stress) and ``amplitude``
 (``P_d``).  A drive that does not cross is *infeasible*: it carries a constraint value > 0 (how far
 short of the crossing position it stayed, in m; :func:`constraint`), so the sampler ranks it behind
@@ -32,13 +36,16 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..model.params import CapsuleParams, ParameterError
-from .drive import DRIVE_NAMES, Drive, DriveEvaluator, check_time_limit, paper_time_limit
+from ..validation import finite_float
+from .continuation import DEFAULT_PD_STEP, ContinuationSettings, check_search
+from .drive import DRIVE_NAMES, Drive, DriveEvaluator, check_one_fold, check_time_limit, paper_time_limit
 
 __all__ = ['OBJECTIVES', 'DEFAULT_OBJECTIVES', 'DEFAULT_RANGES', 'SAMPLERS', 'DEFAULT_SAMPLER',
            'DEFAULT_BATCH', 'DEFAULT_TRIALS', 'MAX_TRIALS', 'STUDY_NAME', 'CONSTRAINT', 'OptimizeSettings',
            'parse_objectives', 'check_range', 'make_sampler', 'constraint', 'drive_task',
            'open_study', 'run_study', 'trial_rows', 'pareto_front', 'knee', 'front_header',
-           'write_front_csv', 'plot_front', 'check_storage', 'release_storage', 'OUTCOME_KEYS', 'counted_trials']
+           'write_front_csv', 'plot_front', 'check_storage', 'release_storage', 'OUTCOME_KEYS', 'counted_trials',
+           'STARTS', 'DEFAULT_START']
 
 #: name -> (unit, meaning, the DriveOutcome field it is; None: the drive's amplitude)
 OBJECTIVES: dict[str, tuple[str, str, str | None]] = {
@@ -57,6 +64,9 @@ DEFAULT_RANGES: dict[str, tuple[float, float]] = {
     'duty_cycle': (0.1, 0.9),
 }
 SAMPLERS = ('tpe', 'nsga2', 'random')
+#: where a trial's drive starts: from rest at x0, or from the continuation's steady motion at the fold
+STARTS = ('rest', 'stuck')
+DEFAULT_START = 'rest'
 #: TPE: on this problem it reached larger fronts of higher hypervolume than NSGA-II and random
 #: sampling in 200 trials, and the least crossing amplitude 10x closer (benchmarks/RESULTS-optimize.md)
 DEFAULT_SAMPLER = 'tpe'
@@ -134,6 +144,10 @@ class OptimizeSettings:
     seed: int = 0
     sampler: str = DEFAULT_SAMPLER
     batch: int = DEFAULT_BATCH
+    #: :data:`STARTS`: ``rest`` at ``x0``, or ``stuck`` (the paper's continuation; one fold)
+    start: str = DEFAULT_START
+    #: the continuation's step of P_d [N] (``stuck`` only; None: critical-force's default)
+    pd_step: float | None = None
 
     def __post_init__(self) -> None:
         params = CapsuleParams.from_flat(self.flat)
@@ -157,6 +171,31 @@ class OptimizeSettings:
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or not 2 <= self.batch <= 1000:
             raise ParameterError(f'batch must be an integer 2 .. 1000, got {self.batch!r}')
         object.__setattr__(self, 'x0', DriveEvaluator.check_start(params, self.x0))
+        if self.start not in STARTS:
+            raise ParameterError(f'unknown start {self.start!r}: one of {", ".join(STARTS)}')
+        if self.start == 'rest':
+            if self.pd_step is not None:
+                raise ParameterError('pd_step is the step of the stuck start\'s continuation: it needs '
+                                     'the stuck start')
+            return
+        step = DEFAULT_PD_STEP if self.pd_step is None else finite_float(self.pd_step)
+        if isinstance(self.pd_step, bool) or step is None or not step > 0:
+            raise ParameterError(f'pd_step must be a positive number of newtons, got {self.pd_step!r}')
+        object.__setattr__(self, 'pd_step', step)
+        check_one_fold(params, self.x0)
+        (a_lo, a_hi), (f_lo, _), (d_lo, _) = (ranges[n] for n in DRIVE_NAMES)
+        try:     # the longest continuation a trial can ask for: the lowest frequency, the whole range
+            check_search(a_lo, a_hi, step, 0.0, ContinuationSettings(frequency=f_lo, duty=d_lo, x0=self.x0))
+        except ParameterError as exc:
+            raise ParameterError(f'the stuck start\'s continuation (amplitude {a_lo:g} .. {a_hi:g} N in '
+                                 f'steps of pd_step {step:g} N): {exc}') from None
+
+    def stuck_grid(self) -> tuple[float, float, float] | None:
+        """``(pd_from, pd_step, pd_to)`` of the stuck start's continuation (None: from rest)."""
+        if self.start != 'stuck':
+            return None
+        lo, hi = self.ranges['amplitude']
+        return lo, self.pd_step, hi
 
     @property
     def params(self) -> CapsuleParams:
@@ -165,6 +204,8 @@ class OptimizeSettings:
     def identity(self) -> dict[str, Any]:
         """Everything the trials depend on, JSON-ready (a resumed study must have the same)."""
         d = asdict(self)
+        if self.start == 'rest':      # a study from rest is what it was before the stuck start
+            del d['start'], d['pd_step']
         d['objectives'] = list(self.objectives)
         d['ranges'] = {n: list(v) for n, v in self.ranges.items()}
         return json.loads(json.dumps(d))
@@ -194,16 +235,30 @@ def objective_values(result: Mapping[str, Any], objectives: Sequence[str]) -> li
 
 
 def drive_task(flat: Mapping[str, Any], x0: float, drive: Mapping[str, float],
-               time_limit_s: float) -> dict[str, Any]:
-    """One trial as a task (pure, picklable): the :class:`DriveOutcome` as a dict plus ``x_cross``.
+               time_limit_s: float, stuck: Sequence[float] | None = None) -> dict[str, Any]:
+    """One trial as a task (pure, picklable): the :class:`DriveOutcome` as a dict plus ``x_cross``
+    (and, with ``stuck``, ``start_P_d``: the continuation's P_d whose state it started from; None:
+    from rest).
 
     The worker's evaluator (map and stress table) is built on its first task and kept
-    (:func:`~capsule_ros.analysis.drive.run_drive`).
+    (:func:`~capsule_ros.analysis.drive.run_drive`), and so is the continuation of each
+    ``(frequency, duty_cycle)`` with ``stuck`` (:func:`~capsule_ros.analysis.drive.stuck_starts_for`).
+
+    Args:
+        flat, x0, drive, time_limit_s: the parameters, the rest position, the drive, the limit.
+        stuck: None (from rest), or ``(pd_from, pd_step, pd_to)``: the stuck start's grid.
     """
-    from .drive import evaluator_for
+    from .drive import evaluator_for, stuck_starts_for
     params = CapsuleParams.from_flat(flat, strict=True)
     ev = evaluator_for(params, x0=x0)
-    out = ev.run(Drive.from_mapping(drive), time_limit_s=time_limit_s).as_dict()
+    d = Drive.from_mapping(drive)
+    if stuck is None:
+        out = ev.run(d, time_limit_s=time_limit_s).as_dict()
+    else:
+        starts = stuck_starts_for(params, d.frequency, d.duty_cycle, *stuck, x0=ev.x0, rmap=ev.rmap)
+        pd, state = starts.start_for(d.amplitude)
+        out = ev.run(d, time_limit_s=time_limit_s, start=state).as_dict()
+        out['start_P_d'] = pd
     out['x_cross'] = ev.x_cross
     return out
 
@@ -416,7 +471,8 @@ def run_study(study, settings: OptimizeSettings, n_trials: int, executor=None,
         for index, t in sorted(trial_of.items()):
             drive = {name: t.params[name] for name in DRIVE_NAMES}
             tasks.append(Task(index, drive_task,
-                              (settings.flat, settings.x0, drive, settings.time_limit(drive['frequency']))))
+                              (settings.flat, settings.x0, drive, settings.time_limit(drive['frequency']),
+                               settings.stuck_grid())))
         for fin in iter_sweep(tasks, executor):
             index = fin.task.tag
             frozen = trial_of[index]
@@ -432,7 +488,7 @@ def run_study(study, settings: OptimizeSettings, n_trials: int, executor=None,
                 res = dict(fin.result, error='')
                 if CONSTRAINT not in frozen.constraints:     # set before a kill: the same value
                     trial.set_constraint(CONSTRAINT, constraint(res))
-                trial.set_user_attr('outcome', {k: res[k] for k in OUTCOME_KEYS})
+                trial.set_user_attr('outcome', {k: res[k] for k in (*OUTCOME_KEYS, 'start_P_d') if k in res})
                 study.tell(frozen.number, objective_values(res, settings.objectives))
             ran += 1
             if on_trial is not None:

@@ -1,7 +1,8 @@
 """``capsule-ros optimize``: the Pareto front of open-loop drives for one fold or a course (issue M-1).
 
 Each trial is one drive (``amplitude``, ``frequency``, ``duty_cycle`` within the ranges given) run
-from rest until the tail passes the last fold (:mod:`capsule_ros.analysis.drive`); the objectives of
+from rest (or, ``--start stuck``, from the steady motion the paper's forward continuation reaches at
+the fold) until the tail passes the last fold (:mod:`capsule_ros.analysis.drive`); the objectives of
 ``--objectives`` are minimised by optuna (multivariate TPE by default), a drive that does not cross is
 infeasible (:mod:`capsule_ros.analysis.optimize`, ``docs/optimize.md``).  The trials run in this
 process, a process pool (``--jobs``) or on a Dask cluster (``--scheduler``); with ``--storage`` the
@@ -35,9 +36,16 @@ def _settings(args, params, x0):
                 ranges[name] = check_range(name, *given)
             except ParameterError as exc:
                 raise ParameterError(f'{option}: {exc}') from None
-    return OptimizeSettings(params.to_flat(), x0=x0, objectives=objectives, ranges=ranges,
-                            time_limit_s=args.time_limit, seed=args.seed, sampler=args.sampler,
-                            batch=args.batch)
+    if args.pd_step is not None and args.start != 'stuck':
+        raise ParameterError('--pd-step is the step of the continuation of --start stuck: give --start stuck')
+    try:
+        return OptimizeSettings(params.to_flat(), x0=x0, objectives=objectives, ranges=ranges,
+                                time_limit_s=args.time_limit, seed=args.seed, sampler=args.sampler,
+                                batch=args.batch, start=args.start, pd_step=args.pd_step)
+    except ParameterError as exc:
+        if args.start == 'stuck' and 'stuck start' in str(exc):
+            raise ParameterError(f'--start stuck: {exc}') from None
+        raise
 
 
 def _fmt(name: str, v: float) -> str:
@@ -85,6 +93,9 @@ def cmd_optimize(args) -> int:
     head = (f'{args.trials} trials of {", ".join(objectives)} on {what}, '
             + ', '.join(f'{n} {_fmt(n, lo)} .. {_fmt(n, hi)}' for n, (lo, hi) in settings.ranges.items())
             + f'; time limit {lim}; {settings.sampler} seed {settings.seed}'
+            + ('' if settings.start == 'rest' else
+               f'; from the stuck state (continuation from {_fmt("amplitude", settings.ranges["amplitude"][0])} '
+               f'in steps of {_fmt("amplitude", settings.pd_step)})')
             + (f'; resuming {args.storage}: {have} trials in it' if resumed else ''))
     todo = max(0, args.trials - have)
     try:
@@ -141,15 +152,18 @@ def cmd_optimize(args) -> int:
 
 def register(sub) -> None:
     """Add ``optimize`` to the ``capsule-ros`` subparsers."""
+    from ..analysis.continuation import DEFAULT_PD_STEP
     from ..analysis.drive import PAPER_PERIODS
     from ..analysis.optimize import (
         DEFAULT_BATCH,
         DEFAULT_OBJECTIVES,
         DEFAULT_RANGES,
         DEFAULT_SAMPLER,
+        DEFAULT_START,
         DEFAULT_TRIALS,
         OBJECTIVES,
         SAMPLERS,
+        STARTS,
     )
     p = sub.add_parser('optimize', help='the Pareto front of open-loop drives (amplitude, frequency, duty cycle) '
                                         'that cross a fold or a course: time, energy, peak pressure, amplitude '
@@ -175,6 +189,15 @@ def register(sub) -> None:
     p.add_argument('--batch', type=integer, default=DEFAULT_BATCH, metavar='N',
                    help=f'trials asked together and run in parallel; NSGA-II\'s population (default '
                         f'{DEFAULT_BATCH}); the front depends on it, not on --jobs')
+    p.add_argument('--start', choices=STARTS, default=DEFAULT_START,
+                   help='where each drive starts: rest (at the initial_position; default) or stuck: the paper\'s '
+                        'method for one fold, the steady motion its forward continuation in P_d (from the '
+                        '--amplitude range\'s LOW in steps of --pd-step) reaches at the fold at the strongest '
+                        'value below the drive\'s amplitude that did not cross; time counts from that state '
+                        '(docs/optimize.md)')
+    p.add_argument('--pd-step', type=positive, default=None, metavar='N',
+                   help=f'the P_d step of --start stuck\'s continuation [N] (default {DEFAULT_PD_STEP:g}, '
+                        'critical-force\'s)')
     p.add_argument('--time-limit', type=positive, default=None, metavar='S',
                    help=f'simulated seconds a drive may take to cross, the same for all (default: the paper\'s '
                         f'{PAPER_PERIODS} periods of each drive\'s frequency)')
