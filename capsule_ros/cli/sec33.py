@@ -221,6 +221,7 @@ def _report(args, sweep, settings, n_run, t0) -> int:
 
 def register(sub) -> None:
     """Add ``bifurcation`` and ``critical-force`` to the ``capsule-ros`` subparsers."""
+    from ..analysis.continuation import DEFAULT_PD_STEP
 
     p = sub.add_parser('bifurcation', help='forward continuation in P_d up to the fold crossing '
                                            '(Poincare section of v_r, Figs. 9-10)')
@@ -262,8 +263,8 @@ def register(sub) -> None:
                    help='first P_d of each continuation [N] (default 5e-3)')
     p.add_argument('--pd-to', type=finite, default=100e-3, metavar='N',
                    help='give up above this P_d [N] (default 0.1)')
-    p.add_argument('--pd-step', type=positive, default=0.2e-3, metavar='N',
-                   help='P_d step [N] (default 2e-4)')
+    p.add_argument('--pd-step', type=positive, default=DEFAULT_PD_STEP, metavar='N',
+                   help=f'P_d step [N] (default {DEFAULT_PD_STEP:g})')
     p.add_argument('--coarse-step', type=finite, default=0.0, metavar='N',
                    help='coarse-to-fine search: coarse P_d step [N], a multiple of --pd-step '
                         '(default 0: the paper method, every step)')
