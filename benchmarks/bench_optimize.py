@@ -12,8 +12,12 @@ Prints:
   the workers' start, the map from the disk cache, the stress table included) with ``--jobs 2``
   and with ``--scheduler local:2``, with and without ``--storage``; quiet and beside two busy
   loops (``capsule_ros.testing.load.BusyLoops``), alternated in one run.  Goal: under 60 s.
+- ``stuck``: ``capsule-ros optimize --trials 200 --frequency 25 25 --duty-cycle 0.4 0.4`` (time and
+  energy) as a fresh process with ``--start stuck`` and ``--start rest`` side by side, in this
+  process (``--jobs 1``) and with ``--jobs 2`` (each worker runs the continuation once), quiet;
+  and the continuation alone (``StuckStarts`` to its crossing) in this process.
 
-Run: .venv/bin/python benchmarks/bench_optimize.py [--parts compare,speed] [--trials 200]
+Run: .venv/bin/python benchmarks/bench_optimize.py [--parts compare,speed,stuck] [--trials 200]
 """
 from __future__ import annotations
 
@@ -141,6 +145,25 @@ def speed(trials: int) -> None:
                       f'{times[True]:13.1f} {times[True] / times[False]:6.2f}')
 
 
+def stuck(trials: int) -> None:
+    from capsule_ros.analysis.drive import StuckStarts
+    p = CapsuleParams()
+    t0 = time.perf_counter()
+    st = StuckStarts(p, 25.0, 0.4, 0.005, 0.2e-3, 0.05)
+    st.start_for(0.05)
+    print(f'the continuation alone (25 Hz, D = 0.4, 5 mN up in 0.2 mN steps): {len(st.states) + 1} values '
+          f'to its crossing at {st.critical * 1e3:.4g} mN in {time.perf_counter() - t0:.2f} s')
+    fixed = ['--frequency', '25', '25', '--duty-cycle', '0.4', '0.4']
+    print(f'capsule-ros optimize --trials {trials} {" ".join(fixed)} (time + energy) as a fresh process, '
+          'wall seconds, quiet:')
+    print(f'  {"where":10s} {"--start rest":>13s} {"--start stuck":>14s} {"ratio":>6s}')
+    for jobs in ('1', '2'):
+        args = ['--trials', str(trials), '--quiet', '--jobs', jobs, *fixed]
+        rest = _cli(args)
+        stk = _cli([*args, '--start', 'stuck'])
+        print(f'  --jobs {jobs:3s} {rest:13.1f} {stk:14.1f} {stk / rest:6.2f}')
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--parts', default='compare,speed')
@@ -152,6 +175,8 @@ def main() -> None:
         compare(args.trials)
     if 'speed' in parts:
         speed(args.trials)
+    if 'stuck' in parts:
+        stuck(args.trials)
 
 
 if __name__ == '__main__':
