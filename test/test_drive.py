@@ -8,6 +8,10 @@
   ``F_e v_m`` over that run's dense samples;
 * the run stops at the first sample past the crossing position of the LAST fold (the rule of
   ``model.folds``), whatever the time limit beyond it;
+* a run from a start state continues the motion (from the rest state: the run from rest, bit for
+  bit; from a continuation's end state: the rest of one longer run, time from 0), and the stuck
+  starts are the continuation's states (the drive of its critical force from the state before
+  crosses, the one before does not, as ``critical_force`` says);
 * bad input is refused with a message naming what is wrong.
 """
 from __future__ import annotations

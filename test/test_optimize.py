@@ -8,7 +8,10 @@
 * a study cut while a batch was asked, or while it was told (in this process), and a real
   ``capsule-ros optimize`` killed by SIGKILL mid-study (waited on the storage's state) resume to
   the front of the study that was not interrupted;
-* the paper's check at 25 Hz, D = 0.4 on the default fold (see the test's docstring);
+* the paper's check at 25 Hz, D = 0.4 on the default fold: from rest (20.8 mN) and, with the
+  paper's start (``start='stuck'``: each trial from the forward continuation's steady state), the
+  least crossing amplitude within one P_d step of the real ``critical_force`` (23.8 mN); the start
+  is part of a study's settings (a resume with another is refused) and a pool gives its front too;
 * bad input refused with one line naming what was wrong.
 """
 from __future__ import annotations
@@ -251,6 +254,18 @@ def test_from_the_stuck_state_the_least_crossing_amplitude_is_critical_force():
     assert _front(rest, 100)[1][0]['amplitude'] < cf['critical'] - DEFAULT_PD_STEP
 
 
+def test_a_stuck_study_gives_the_same_front_on_a_process_pool():
+    """Each worker runs its own continuation: the states, so the trials, are the same."""
+    from capsule_ros.analysis.executors import open_executor
+    s = OptimizeSettings(FLAT, ranges={'amplitude': (0.02, 0.03), 'frequency': (25.0, 25.0),
+                                       'duty_cycle': (0.4, 0.4)}, start='stuck', pd_step=1e-3, batch=10)
+    rows, front, _ = _front(s, 20)
+    assert front and any(not r['crossed'] for r in rows)
+    with open_executor(None, 2) as (ex, where):
+        assert where == '2 processes'
+        assert _front(s, 20, executor=ex)[:2] == (rows, front)
+
+
 def test_a_resumed_study_keeps_its_start(tmp_path, capsys):
     argv = ['optimize', '--trials', '4', '--batch', '2', '--quiet', '--objectives', 'amplitude',
             '--frequency', '25', '25', '--duty-cycle', '0.4', '0.4', '--amplitude', '0.02', '0.03']
@@ -268,6 +283,10 @@ def test_a_resumed_study_keeps_its_start(tmp_path, capsys):
     assert 'from the stuck state' in capsys.readouterr().err
     assert cli_main(*argv, *stuck, '--csv', full) == 0
     assert csv_rows(resumed) == csv_rows(full) and csv_rows(full)
+    # a LOW above the from-rest threshold (20.8 mN): the continuation crosses at once, so every
+    # drive starts from rest, and the command says so
+    assert cli_main(*argv[:-2], '0.022', '0.026', *stuck) == 0
+    assert '4 of the 4 trials run now started from rest' in capsys.readouterr().err
 
 
 def test_the_start_is_part_of_a_studys_settings():

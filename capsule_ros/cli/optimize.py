@@ -103,6 +103,7 @@ def cmd_optimize(args) -> int:
             print(f'{head}; on {where}', file=sys.stderr, flush=True)
             bar = Progress(todo, args.quiet, unit='trial')
             count = [0]
+            from_rest = [0]      # --start stuck: trials with no continuation state below them
 
             def on_trial(number, res):
                 count[0] += 1
@@ -111,6 +112,10 @@ def cmd_optimize(args) -> int:
                 else:
                     text = (f'crossed at {res["time_s"]:.4g} s' if res['crossed'] else 'not crossed') + \
                            f', {res["energy_J"] * 1e3:.4g} mJ'
+                    if res.get('start_P_d') is not None:
+                        text += f' (from the stuck state at {_fmt("amplitude", res["start_P_d"])})'
+                    elif settings.start == 'stuck':
+                        from_rest[0] += 1
                 drive = ', '.join(_fmt(n, res[n]) for n in DRIVE_NAMES)
                 bar.update(f'[{count[0]}/{todo}] trial {number}: {drive}: {text} '
                            f'({time.perf_counter() - t0:.0f} s total)', bool(res['error']))
@@ -128,6 +133,11 @@ def cmd_optimize(args) -> int:
         print(f'capsule-ros optimize: error: {exc}' + (f'; the trials told are in {args.storage}: run the same '
               'command with --resume on a working cluster' if args.storage else ''), file=sys.stderr)
         return 1
+    if from_rest[0]:
+        lo = _fmt('amplitude', settings.ranges['amplitude'][0])
+        print(f'note: {from_rest[0]} of the {count[0]} trials run now started from rest: their amplitude was '
+              f'at most {lo} (the --amplitude LOW), or the continuation crossed at {lo} already (a LOW '
+              'above the from-rest threshold: lower it to start from a stuck state)', file=sys.stderr)
     rows = trial_rows(study, settings)
     front = pareto_front(rows, objectives)
     k = knee(front, objectives)
