@@ -27,6 +27,7 @@ running, with the parameters they had) ends as the same study uninterrupted woul
 """
 from __future__ import annotations
 
+import atexit
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -318,6 +319,14 @@ def _claim(path: Path) -> None:
     lock = Path(f'{path}.lock')
     if lock.is_symlink() or lock.exists():
         lock.unlink()
+
+
+@atexit.register
+def _release_all() -> None:
+    """At exit: close the owner files still held (the kernel drops their locks anyway; closed here,
+    they are not left to the garbage collector, which warns of each as an unclosed file)."""
+    while _CLAIMED:
+        _CLAIMED.popitem()[1].close()
 
 
 def release_storage(path: str | Path) -> None:
