@@ -28,8 +28,9 @@ from .model.resistance import COLUMNS, DEFAULT_STEP, ResistanceMap, build_course
 
 __all__ = ['cache_dir', 'map_key', 'load_or_build', 'fold_frame', 'MAP_VERSION', 'MAX_CACHE_BYTES']
 
-#: bump when the contact model, equilibrium or map layout changes
-MAP_VERSION = 2
+#: bump when the contact model, equilibrium or map layout changes (3: the closed-form pitch column
+#: and the concavity-based contact edges of the kernels, the same map to ~1e-9 G)
+MAP_VERSION = 3
 #: the most the map cache holds on disk [bytes]; beyond, the least recently used maps are removed
 #: (a course of 0.5 m is a 2.4 MB map, a one-fold map 0.14 MB)
 MAX_CACHE_BYTES = 1 << 30

@@ -101,3 +101,70 @@ def test_fold_profile_is_eq1():
     assert fold_profile(np.array([f.x_b + f.w, f.x_b - 2 * f.w]), p) == pytest.approx([0, 0], abs=1e-15)
     x = f.x_b + 0.5 * f.w
     assert fold_profile(np.array([x]), p)[0] == pytest.approx(f.h * math.cos(math.pi / 4))
+
+
+# ---------------------------------------------------------------- the kernel's fast paths (issue L-2)
+TWO_FOLDS = CapsuleParams(folds=(Fold(10e-3, 3.3e-3, 1.05e-3), Fold(24.5e-3, 2.6e-3, 1.15e-3)))
+
+
+def _poses(p, rng, n):
+    """n poses pressed 50-150 um past first touch over the folds of p, both pitch signs."""
+    cm = ContactModel(p)
+    x_lo = min(f.x_b for f in p.folds) - 2e-3
+    x_hi = max(f.x_b for f in p.folds) + p.L
+    out = []
+    while len(out) < n:
+        sign = -1.0 if len(out) % 2 else 1.0
+        x_c, g = rng.uniform(x_lo, x_hi), sign * rng.uniform(0.0, 0.25)
+        d0 = brentq(lambda d: cm.wrench(x_c, d, g)[1] - 1e-3, -12e-3, 2e-3, xtol=1e-9)   # 1 mN
+        out.append((x_c, d0 + rng.uniform(5e-5, 1.5e-4), g))
+    return out
+
+
+@pytest.mark.parametrize('p', [BIG_FOLD, TWO_FOLDS], ids=['one fold', 'two folds'])
+def test_the_closed_form_pitch_slopes_are_the_derivative_of_the_wrench(p):
+    # against a central difference in gamma of the wrench on a 25x finer quadrature: the closed
+    # form is the derivative of the integral; at the default quadrature it differs from the
+    # difference quotient by the rule's error in the derivative (~1e-3 of it, a Newton Jacobian)
+    rng = np.random.default_rng(7)
+    fine = ContactModel(p, panel=0.02e-3, order=8)
+    default = ContactModel(p)
+    for x_c, d, g in _poses(p, rng, 6):
+        w = fine.wrench_and_slope(x_c, d, g, pitch=True)
+        assert w[9] == 0.0
+        h = 1e-6
+        fd = (fine.wrench_and_slope(x_c, d, g + h)[:3] - fine.wrench_and_slope(x_c, d, g - h)[:3]) / (2 * h)
+        scale = np.array([1.0, 1.0, 1.0 / p.R]) * max(abs(fd[1]), abs(fd[2]) / p.R)
+        assert np.all(np.abs(w[6:9] - fd) <= 2e-5 * scale / np.array([1.0, 1.0, 1.0 / p.R])), (x_c, d, g)
+        w0 = default.wrench_and_slope(x_c, d, g, pitch=True)
+        assert np.all(np.abs(w0[6:9] - fd) <= 5e-3 * scale / np.array([1.0, 1.0, 1.0 / p.R])), (x_c, d, g)
+        assert np.array_equal(w0[:6], default.wrench_and_slope(x_c, d, g))   # the same wrench
+
+
+@pytest.mark.parametrize('p', [BIG_FOLD, TWO_FOLDS, CapsuleParams(folds=(Fold(12e-3, 3.3e-3, 0.5e-3),))],
+                         ids=['one fold', 'two folds', 'steep fold'])
+def test_the_contact_edge_search_makes_the_sampled_rules_cuts(p):
+    # the concavity-based search and the sampling of every panel cut the x rule at the same
+    # contact edges (found to 1e-12 m), so the wrench agrees to rounding and its delta slopes (whose
+    # integrand has a square-root edge there) to 1e-8 of them
+    rng = np.random.default_rng(11)
+    cm = ContactModel(p)
+    for x_c, d, g in _poses(p, rng, 40):
+        fast = cm.wrench_and_slope(x_c, d, g)
+        ref = cm.wrench_and_slope(x_c, d, g, reference=True)
+        assert fast[1] > 0.0
+        scale = np.array([1, 1, p.R] * 2) * np.repeat([1e-10 * abs(ref[1]), 1e-8 * abs(ref[4])], 3)
+        assert np.all(np.abs(fast - ref) <= scale), (x_c, d, g, fast - ref)
+
+
+def test_tissue_above_a_spheres_centre_has_no_closed_form_pitch_slope():
+    # the head pitched down onto a high fold: the tissue stands above the head sphere's centre,
+    # the column's contact ends at the sphere's silhouette and the kernel says so (Newton then
+    # takes a finite difference); the wrench itself is the reference rule's
+    p = CapsuleParams(folds=(Fold(20e-3, 3.3e-3, 1.6e-3),))
+    cm = ContactModel(p)
+    pose = (20e-3, 0.5e-3, -0.35)
+    w = cm.wrench_and_slope(*pose, pitch=True)
+    assert w[9] > 0.0
+    assert np.allclose(w[:6], cm.wrench_and_slope(*pose, reference=True), rtol=1e-10, atol=0.0)
+    assert cm.wrench_and_slope(*_refit(cm, 20e-3, 0.05), pitch=True)[9] == 0.0

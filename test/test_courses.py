@@ -212,7 +212,8 @@ def test_over_each_fold_alone_the_course_map_is_the_one_fold_map(course_maps):
 
 
 def test_the_fast_continuation_finds_the_reference_equilibria():
-    """build_map's quadratic predictor (Continuation) against the plain step at every node."""
+    """build_map's quadratic predictor (Continuation), closed-form pitch column and contact-edge
+    search against the plain step at every node with the reference kernels (the build before them)."""
     import numpy as np
 
     from capsule_ros.model.params import Fold

@@ -61,11 +61,23 @@ class ContactModel:
         self.panel = float(min(panel, 0.25 * params.R))
         self._out = np.zeros(6)
 
-    def wrench_and_slope(self, x_c: float, delta_max: float, gamma: float) -> np.ndarray:
-        """[F_x, F_y, M, dF_x/d delta, dF_y/d delta, dM/d delta] (a fresh array)."""
-        out = np.zeros(6)
+    def wrench_and_slope(self, x_c: float, delta_max: float, gamma: float, pitch: bool = False,
+                         reference: bool = False) -> np.ndarray:
+        """The wrench and its slopes at pose (x_c, delta_max, gamma).
+
+        Args:
+            x_c, delta_max, gamma: the pose [m, m, rad].
+            pitch: also the slopes in gamma (closed form, see the kernel's ``_column``).
+            reference: find the contact edges by sampling every panel (the rule the faster
+                edge search is tested against; the same cuts).
+        Returns:
+            A fresh array [F_x, F_y, M, dF_x/d delta, dF_y/d delta, dM/d delta], with ``pitch``
+            followed by [dF_x/d gamma, dF_y/d gamma, dM/d gamma, n], n > 0 where the closed
+            form is not available (then those three are not to be used).
+        """
+        out = np.zeros(10 if pitch else 6)
         _wrench(x_c, delta_max, gamma, self.R, self.L, self.E, self.H, self.fold_x, self.fold_h,
-                self.fold_w, self.gl_x, self.gl_w, self.panel, out)
+                self.fold_w, self.gl_x, self.gl_w, self.panel, out, reference)
         return out
 
     def wrench(self, x_c: float, delta_max: float, gamma: float = 0.0) -> tuple[float, float, float]:

@@ -51,9 +51,22 @@ class EquilibriumSolver:
     """Solves eq. (27) for one parameter set; ``model`` is 'G' (with rotation) or 'T'."""
 
     def __init__(self, contact: ContactModel, G: float, model: str = 'G', tol: float = 1e-9,
-                 max_iter: int = 40) -> None:
+                 max_iter: int = 40, reference: bool = False) -> None:
+        """Args:
+            contact: the contact model (geometry, tissue, folds).
+            G: the load [N].
+            model: 'G' or 'T'.
+            tol: the residual Newton stops at.
+            max_iter: Newton's most iterations.
+            reference: the kernels as they were before the closed-form pitch column and the
+                concavity-based contact edges (finite-difference pitch column, edges sampled on
+                every panel): the reference the fast build is tested and benchmarked against.
+        Raises:
+            ValueError: an unknown model.
+        """
         if model not in ('G', 'T'):
             raise ValueError(f"model must be 'G' or 'T', got {model!r}")
+        self.reference = bool(reference)
         self.contact = contact
         self.G = float(G)
         self.model = model
@@ -69,7 +82,8 @@ class EquilibriumSolver:
     def flat(self) -> Pose:
         """The pose on flat tissue (no fold): gamma = 0, F_x = 0, F_y = G."""
         if self._flat is None:
-            d, fx, fy, m, ok = _solve_delta(0.0, 0.0, 1e-5, self.G, *self._flat_args, self.tol)
+            d, fx, fy, m, ok = _solve_delta(0.0, 0.0, 1e-5, self.G, *self._flat_args, self.tol,
+                                            self.reference)
             if not ok:
                 raise EquilibriumError(f'no penetration carries the load G = {self.G} N on flat tissue')
             self._flat = Pose(math.nan, d, 0.0, 0.0, fy, 0.0, abs(fy - self.G) / self.G, ok)
@@ -77,14 +91,14 @@ class EquilibriumSolver:
 
     def solve_delta(self, x_c: float, gamma: float, guess: float) -> Pose:
         """delta_max giving F_y = G at fixed gamma (the Analytical-T problem when gamma = 0)."""
-        d, fx, fy, m, ok = _solve_delta(x_c, gamma, guess, self.G, *self._args, self.tol)
+        d, fx, fy, m, ok = _solve_delta(x_c, gamma, guess, self.G, *self._args, self.tol, self.reference)
         res = abs(fy - self.G) / self.G
         return Pose(x_c, d, gamma, fx, fy, m, res, bool(res <= ACCEPT))
 
     def newton(self, x_c: float, delta: float, gamma: float) -> tuple[Pose, float]:
         """Newton on both equations from (delta, gamma); returns the pose and its stability slope."""
         d, g, fx, fy, m, res, stab, _ = _newton2(x_c, delta, gamma, self.G, *self._args,
-                                                 self.tol, self.max_iter)
+                                                 self.tol, self.max_iter, self.reference)
         return Pose(x_c, d, g, fx, fy, m, res, bool(res <= ACCEPT)), stab
 
     def stable_poses(self, x_c: float, delta_guess: float) -> list[Pose]:

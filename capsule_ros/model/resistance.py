@@ -118,7 +118,9 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
 
     ``x_range`` defaults to :func:`influence_range`; positions whose footprint
     touches no fold take the flat-tissue pose without a solve.  ``fast``: the continuation of
-    :class:`~capsule_ros.model.equilibrium.Continuation` (False: the plain step at every node, the
+    :class:`~capsule_ros.model.equilibrium.Continuation` and the kernels' closed-form pitch column
+    and contact-edge search (False: the plain step at every node and the ``reference`` kernels
+    of :class:`~capsule_ros.model.equilibrium.EquilibriumSolver` -- the build before either, the
     reference the fast one is tested against).
     """
     from .contact import ContactModel
@@ -128,7 +130,7 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
         params = params.replace(folds=tuple(f for f in params.folds if f.h > 0.0))
     if not step > 0.0:
         raise ValueError(f'map step must be > 0, got {step!r}')
-    solver = EquilibriumSolver(ContactModel(params), params.G, model=model)
+    solver = EquilibriumSolver(ContactModel(params), params.G, model=model, reference=not fast)
     flat = solver.flat()
     flat_row = (0.0, flat.F_y, 0.0, flat.delta_max, 0.0)
     lo, hi = x_range if x_range is not None else influence_range(params)
@@ -203,7 +205,8 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
     def solver_of(active: tuple[int, ...]) -> EquilibriumSolver:
         if active not in solvers:
             sub = params.replace(folds=tuple(folds[k] for k in active))
-            solvers[active] = EquilibriumSolver(ContactModel(sub), params.G, model=model)
+            solvers[active] = EquilibriumSolver(ContactModel(sub), params.G, model=model,
+                                                reference=not fast)
         return solvers[active]
 
     flat_solver = solver_of(())
