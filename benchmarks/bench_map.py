@@ -2,16 +2,19 @@
 
 Prints:
 - the time to build the Table 1 map (Analytical-G and -T) at the default 10 um step
-  (goal: >= 2000 positions in <= 0.5 s), best of several runs, JIT already warm;
+  (goal: >= 2000 positions in <= 0.5 s), best of several runs, JIT already warm, beside the build
+  before issue L-2 (``fast=False``: the plain step at every node and the reference kernels --
+  the finite-difference pitch column, contact edges sampled on every panel), alternated;
 - the JIT compile cost at first use, cold (empty numba cache) and with numba's
   on-disk cache warm, each measured in a fresh process;
 - loading the map from the capsule_ros map cache;
 - ``--courses``: long maps (issue L-2): a jejunum course (capsule_ros.courses, seed 0) cut to its
   first 1, 5, 20 and 50 folds, built cold (empty map cache) and loaded from the cache, process
   CPU time, with the peak memory of the build (tracemalloc) and the map's size; beside it, side
-  by side in the same run, build_map over all folds at once with the plain continuation (what
-  the map cache did before, MAP_VERSION 1) for 1, 5 and 20 folds; and the 20-fold course in a
-  fresh process (import, numba cache load, map) -- "ready to simulate".
+  by side in the same run, build_map over all folds at once with ``fast=False`` (the plain
+  continuation and the reference kernels: what the map cache did before issue L-2, MAP_VERSION 1)
+  for 1, 5 and 20 folds, and the largest difference between the two maps; and the 20-fold course
+  in a fresh process (import, numba cache load, map) -- "ready to simulate".
 
 Run: .venv/bin/python benchmarks/bench_map.py [--courses]
 """
@@ -115,22 +118,30 @@ def main() -> None:
     if '--courses' in sys.argv[1:]:
         courses()
         return
+    import numpy as np
+
     from capsule_ros.mapcache import load_or_build
     from capsule_ros.model.params import CapsuleParams
     from capsule_ros.model.resistance import build_map
 
     p = CapsuleParams()
     build_map(p, step=1e-4)                      # compile once
+    build_map(p, step=1e-4, fast=False)
     for model in ('G', 'T'):
-        times = []
-        for _ in range(5):
+        times, before = [], []
+        for _ in range(5):   # alternated with the build before issue L-2: the machine is shared
             t = time.perf_counter()
             m = build_map(p, model=model)
             times.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            ref = build_map(p, model=model, fast=False)
+            before.append(time.perf_counter() - t)
         n = len(m.F_x)
+        diff = np.max(np.abs(m.F_x - ref.F_x)) / p.G
         print(f'map build Analytical-{model}: {n} positions, best {min(times):.3f} s, '
               f'median {sorted(times)[2]:.3f} s ({min(times) / n * 1e6:.0f} us/position), '
-              f'max residual {m.residual.max():.1e}')
+              f'max residual {m.residual.max():.1e}; before (fast=False) best {min(before):.3f} s '
+              f'({min(before) / min(times):.2f}x), max |dF_x| / G {diff:.1e}')
 
     with tempfile.TemporaryDirectory() as cold:
         env = dict(os.environ, NUMBA_CACHE_DIR=cold)
