@@ -10,11 +10,13 @@ Prints:
 - loading the map from the capsule_ros map cache;
 - ``--courses``: long maps (issue L-2): a jejunum course (capsule_ros.courses, seed 0) cut to its
   first 1, 5, 20 and 50 folds, built cold (empty map cache) and loaded from the cache, process
-  CPU time, with the peak memory of the build (tracemalloc) and the map's size; beside it, side
-  by side in the same run, build_map over all folds at once with ``fast=False`` (the plain
+  CPU time, with the peak memory of the build (tracemalloc, in a build of its own: tracing slows
+  the build) and the map's size; beside it, in the same run, build_map over all folds at once
+  with ``fast=False`` (the plain
   continuation and the reference kernels: what the map cache did before issue L-2, MAP_VERSION 1)
   for 1, 5 and 20 folds, and the largest difference between the two maps; and the 20-fold course
-  in a fresh process (import, numba cache load, map) -- "ready to simulate".
+  in a fresh process (import, numba cache load, map) -- "ready to simulate" -- with the process's
+  peak resident memory.
 
 Run: .venv/bin/python benchmarks/bench_map.py [--courses]
 """
@@ -56,7 +58,8 @@ from capsule_ros.sim.engine import load_map
 c = make_course('jejunum', 1.5, 0)
 p = c.params().replace(folds=c.folds[:20])
 m = load_map(p, 'G')
-print(f"{time.process_time() - t0:.2f} {len(p.folds)}")
+import resource
+print(f"{time.process_time() - t0:.2f} {len(p.folds)} {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f}")
 '''
 
 
@@ -77,18 +80,19 @@ def courses() -> None:
     for n in (1, 5, 20, 50):
         p = base.replace(folds=base.folds[:n])
         shapes = len({(f.h, f.w) for f in p.folds})
+        with tempfile.TemporaryDirectory() as cache:   # the peak, in a build of its own (not timed:
+            os.environ['CAPSULE_ROS_CACHE'] = cache     # tracing slows every allocation)
+            tracemalloc.start()
+            load_or_build(p)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
         colds, befores, cacheds = [], [], []
-        for rep in range(3 if n <= 20 else 1):   # alternated, best of 3: the machine is shared
+        for _ in range(3 if n <= 20 else 1):   # alternated, best of 3: the machine is shared
             with tempfile.TemporaryDirectory() as cache:
                 os.environ['CAPSULE_ROS_CACHE'] = cache
-                if rep == 0:
-                    tracemalloc.start()
                 t = time.process_time()
                 m = load_or_build(p)
                 colds.append(time.process_time() - t)
-                if rep == 0:
-                    peak = tracemalloc.get_traced_memory()[1]
-                    tracemalloc.stop()
                 t = time.process_time()
                 load_or_build(p)
                 cacheds.append(time.process_time() - t)
@@ -110,8 +114,9 @@ def courses() -> None:
         env['CAPSULE_ROS_CACHE'] = cache
         for what in ('cold', 'cached'):
             out = subprocess.run([sys.executable, '-c', FRESH], env=env, capture_output=True, text=True, check=True)
-            cpu, n = out.stdout.split()
-            print(f'fresh process, {n} folds, map cache {what}: import + numba load + map {float(cpu):.2f} s CPU')
+            cpu, n, rss = out.stdout.split()
+            print(f'fresh process, {n} folds, map cache {what}: import + numba load + map {float(cpu):.2f} s CPU, '
+                  f'peak RSS {rss} MB')
 
 
 def main() -> None:
