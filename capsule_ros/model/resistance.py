@@ -223,6 +223,7 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
     reach = np.array([fold_reach(params, f) for f in folds])
     i0 = np.searchsorted(xs, reach[:, 0], side='left')
     i1 = np.searchsorted(xs, reach[:, 1], side='right') - 1
+    lo_i, hi_i = [int(v) for v in i0], [int(v) for v in i1]   # plain ints: compared at every node
     maps: dict[int, tuple[ResistanceMap, int] | None] = {}
 
     def one_fold(k: int) -> tuple[ResistanceMap, int] | None:
@@ -258,17 +259,27 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
         prev2: Pose | None = None
         state = Continuation() if fast else None
         following, agree = -1, 0
-        for i in range(start, end + 1):
-            active = tuple(q for q in range(k, last + 1) if i0[q] <= i <= i1[q])
+        i = start - 1
+        while i < end:
+            i += 1
+            active = tuple(q for q in range(k, last + 1) if lo_i[q] <= i <= hi_i[q])
             one = one_fold(active[0]) if len(active) == 1 else None
             if one is not None and following == active[0] and 0 <= i + one[1] < len(one[0].F_x):
+                # the one-fold map's rows, up to where another fold's reach begins, fold q's
+                # ends or the map ends (as node by node: the last two rows are the poses after)
                 rmap, off = one
-                j = i + off
-                pose = row_pose(float(xs[i]), rmap, j)
+                q = active[0]
+                e = min(hi_i[q], len(rmap.F_x) - 1 - off)
+                for r in range(k, last + 1):
+                    if r != q and lo_i[r] > i:
+                        e = min(e, lo_i[r] - 1)
                 for name in COLUMNS:
-                    cols[name][i] = getattr(rmap, name)[j]
-                residual[i] = rmap.residual[j]
-                prev2, prev = prev, pose
+                    cols[name][i:e + 1] = getattr(rmap, name)[i + off:e + off + 1]
+                residual[i:e + 1] = rmap.residual[i + off:e + off + 1]
+                if e > i:
+                    prev = row_pose(float(xs[e - 1]), rmap, e - 1 + off)
+                prev2, prev = prev, row_pose(float(xs[e]), rmap, e + off)
+                i = e
                 continue
             if not active:   # cannot happen inside a cluster; kept for safety
                 pose = flat_solver.flat_pose(float(xs[i]))
