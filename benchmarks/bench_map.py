@@ -43,9 +43,14 @@ print(f"{t1 - t0:.3f} {t2 - t1:.3f}")
 '''
 
 
+#: the fresh processes run in the repository's root: ``python -c`` imports from its working
+#: directory first, and another checkout there would be measured instead
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
 def first_use(env: dict) -> tuple[float, float]:
     out = subprocess.run([sys.executable, '-c', FIRST_USE], env=env, capture_output=True,
-                         text=True, check=True)
+                         text=True, check=True, cwd=ROOT)
     imp, jit = out.stdout.split()
     return float(imp), float(jit)
 
@@ -113,7 +118,8 @@ def courses() -> None:
     with tempfile.TemporaryDirectory() as cache:
         env['CAPSULE_ROS_CACHE'] = cache
         for what in ('cold', 'cached'):
-            out = subprocess.run([sys.executable, '-c', FRESH], env=env, capture_output=True, text=True, check=True)
+            out = subprocess.run([sys.executable, '-c', FRESH], env=env, capture_output=True, text=True, check=True,
+                                 cwd=ROOT)
             cpu, n, rss = out.stdout.split()
             print(f'fresh process, {n} folds, map cache {what}: import + numba load + map {float(cpu):.2f} s CPU, '
                   f'peak RSS {rss} MB')
