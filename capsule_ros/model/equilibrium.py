@@ -159,8 +159,8 @@ class EquilibriumSolver:
                   state: 'Continuation | None' = None) -> Pose:
         """The pose at ``x`` continued from the two previous ones (``prev`` None: from flat tissue).
 
-        One step of :meth:`follow`; ``state`` carries the Jacobian column between steps (None:
-        a fresh column at every node)."""
+        One step of :meth:`follow`; ``state`` carries the branch's poses between steps for the
+        quadratic predictor (None: the plain step, a linear predictor from ``prev2`` and ``prev``)."""
         if prev is None:
             flat = self.flat()
             prev = Pose(x, flat.delta_max, 0.0, 0.0, flat.F_y, 0.0, 0.0, True)
