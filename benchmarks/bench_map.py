@@ -56,15 +56,23 @@ def first_use(env: dict) -> tuple[float, float]:
 
 
 FRESH = r'''
-import os, sys, time
+import sys, time
 t0 = time.process_time()
 from capsule_ros.courses import make_course
 from capsule_ros.sim.engine import load_map
+t1 = time.process_time()
 c = make_course('jejunum', 1.5, 0)
 p = c.params().replace(folds=c.folds[:20])
+if sys.argv[1] == 'cold':   # numba's kernels loaded on their own, to show that cost apart
+    from capsule_ros.model.contact import ContactModel
+    from capsule_ros.model.equilibrium import EquilibriumSolver
+    EquilibriumSolver(ContactModel(p), p.G).flat()
+t2 = time.process_time()
 m = load_map(p, 'G')
-import resource
-print(f"{time.process_time() - t0:.2f} {len(p.folds)} {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f}")
+t3 = time.process_time()
+# the process's own high-water mark (ru_maxrss can carry the forking parent's over the exec)
+rss = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')) / 1024
+print(f"{t3 - t0:.2f} {len(p.folds)} {rss:.0f} {t1 - t0:.2f} {t2 - t1:.2f} {t3 - t2:.2f}")
 '''
 
 
@@ -118,11 +126,11 @@ def courses() -> None:
     with tempfile.TemporaryDirectory() as cache:
         env['CAPSULE_ROS_CACHE'] = cache
         for what in ('cold', 'cached'):
-            out = subprocess.run([sys.executable, '-c', FRESH], env=env, capture_output=True, text=True, check=True,
-                                 cwd=ROOT)
-            cpu, n, rss = out.stdout.split()
-            print(f'fresh process, {n} folds, map cache {what}: import + numba load + map {float(cpu):.2f} s CPU, '
-                  f'peak RSS {rss} MB')
+            out = subprocess.run([sys.executable, '-c', FRESH, what], env=env, capture_output=True, text=True,
+                                 check=True, cwd=ROOT)
+            cpu, n, rss, imp, load, rest = out.stdout.split()
+            print(f'fresh process, {n} folds, map cache {what}: import + numba load + map {float(cpu):.2f} s CPU '
+                  f'(import {imp}, course + numba load {load}, map {rest}), peak RSS {rss} MB')
 
 
 def main() -> None:
