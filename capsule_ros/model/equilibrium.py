@@ -51,9 +51,22 @@ class EquilibriumSolver:
     """Solves eq. (27) for one parameter set; ``model`` is 'G' (with rotation) or 'T'."""
 
     def __init__(self, contact: ContactModel, G: float, model: str = 'G', tol: float = 1e-9,
-                 max_iter: int = 40) -> None:
+                 max_iter: int = 40, reference: bool = False) -> None:
+        """Args:
+            contact: the contact model (geometry, tissue, folds).
+            G: the load [N].
+            model: 'G' or 'T'.
+            tol: the residual Newton stops at.
+            max_iter: Newton's most iterations.
+            reference: the kernels as they were before the closed-form pitch column and the
+                concavity-based contact edges (finite-difference pitch column, edges sampled on
+                every panel): the reference the fast build is tested and benchmarked against.
+        Raises:
+            ValueError: an unknown model.
+        """
         if model not in ('G', 'T'):
             raise ValueError(f"model must be 'G' or 'T', got {model!r}")
+        self.reference = bool(reference)
         self.contact = contact
         self.G = float(G)
         self.model = model
@@ -69,7 +82,8 @@ class EquilibriumSolver:
     def flat(self) -> Pose:
         """The pose on flat tissue (no fold): gamma = 0, F_x = 0, F_y = G."""
         if self._flat is None:
-            d, fx, fy, m, ok = _solve_delta(0.0, 0.0, 1e-5, self.G, *self._flat_args, self.tol)
+            d, fx, fy, m, ok = _solve_delta(0.0, 0.0, 1e-5, self.G, *self._flat_args, self.tol,
+                                            self.reference)
             if not ok:
                 raise EquilibriumError(f'no penetration carries the load G = {self.G} N on flat tissue')
             self._flat = Pose(math.nan, d, 0.0, 0.0, fy, 0.0, abs(fy - self.G) / self.G, ok)
@@ -77,14 +91,14 @@ class EquilibriumSolver:
 
     def solve_delta(self, x_c: float, gamma: float, guess: float) -> Pose:
         """delta_max giving F_y = G at fixed gamma (the Analytical-T problem when gamma = 0)."""
-        d, fx, fy, m, ok = _solve_delta(x_c, gamma, guess, self.G, *self._args, self.tol)
+        d, fx, fy, m, ok = _solve_delta(x_c, gamma, guess, self.G, *self._args, self.tol, self.reference)
         res = abs(fy - self.G) / self.G
         return Pose(x_c, d, gamma, fx, fy, m, res, bool(res <= ACCEPT))
 
     def newton(self, x_c: float, delta: float, gamma: float) -> tuple[Pose, float]:
         """Newton on both equations from (delta, gamma); returns the pose and its stability slope."""
         d, g, fx, fy, m, res, stab, _ = _newton2(x_c, delta, gamma, self.G, *self._args,
-                                                 self.tol, self.max_iter)
+                                                 self.tol, self.max_iter, self.reference)
         return Pose(x_c, d, g, fx, fy, m, res, bool(res <= ACCEPT)), stab
 
     def stable_poses(self, x_c: float, delta_guess: float) -> list[Pose]:
@@ -145,8 +159,8 @@ class EquilibriumSolver:
                   state: 'Continuation | None' = None) -> Pose:
         """The pose at ``x`` continued from the two previous ones (``prev`` None: from flat tissue).
 
-        One step of :meth:`follow`; ``state`` carries the Jacobian column between steps (None:
-        a fresh column at every node)."""
+        One step of :meth:`follow`; ``state`` carries the branch's poses between steps for the
+        quadratic predictor (None: the plain step, a linear predictor from ``prev2`` and ``prev``)."""
         if prev is None:
             flat = self.flat()
             prev = Pose(x, flat.delta_max, 0.0, 0.0, flat.F_y, 0.0, 0.0, True)
@@ -183,9 +197,11 @@ class EquilibriumSolver:
 
 class Continuation:
     """What :meth:`EquilibriumSolver.next_pose` carries from node to node: the poses of the branch,
-    for a quadratic predictor through the last three (the plain step extrapolates linearly from
-    two).  Its residual is about ten times smaller, which saves about one evaluation of the wrench
-    in six (a Newton iteration at most nodes).
+    for a cubic predictor through the last four (quadratic through three as a branch begins; the
+    plain step extrapolates linearly from two).  With the closed-form Jacobian most nodes take one
+    Newton step from it; at 20 jejunal folds a solve costs 2.00 evaluations of the wrench on
+    average, 2.15 with the quadratic one (on the Table 1 fold the median residual of eq. (27) at
+    the predicted pose is 1e-7 for the quadratic, 5e-9 for the cubic).
 
     A pose found so is the same equilibrium (the residual test of eq. (27) does not depend on the
     predictor), and the decision that the branch goes on is the plain step's (converged,
@@ -193,12 +209,12 @@ class Continuation:
     falls back to the plain step."""
 
     def __init__(self) -> None:
-        self._last: tuple[Pose | None, Pose | None] = (None, None)
+        self._last: tuple[Pose | None, Pose | None, Pose | None] = (None, None, None)
         self._on_branch = False
 
     def reset(self) -> None:
         """Forget the branch (flat tissue, a jump, a failed step)."""
-        self._last = (None, None)
+        self._last = (None, None, None)
         self._on_branch = False
 
     def accepted(self, pose: Pose, stab: float) -> None:
@@ -207,13 +223,19 @@ class Continuation:
 
     def try_step(self, solver: 'EquilibriumSolver', x: float, prev: Pose, prev2: Pose | None) -> Pose | None:
         """The next pose of the branch, or None (then the plain step decides)."""
-        p1, p2 = self._last
-        prev3 = p1 if (p2 is prev2 and prev2 is not None) else None   # the pose before prev2
-        self._last = (prev2, prev)
+        p0, p1, p2 = self._last
+        ok = p2 is prev2 and prev2 is not None
+        prev3 = p1 if ok else None   # the pose before prev2
+        prev4 = p0 if ok else None
+        self._last = (prev3, prev2, prev)
         if prev2 is None or prev3 is None or prev.jumped or prev2.jumped or not self._on_branch:
             return None
-        d_guess = 3 * prev.delta_max - 3 * prev2.delta_max + prev3.delta_max
-        g_guess = 3 * prev.gamma - 3 * prev2.gamma + prev3.gamma
+        if prev4 is not None and not prev3.jumped:
+            d_guess = 4 * prev.delta_max - 6 * prev2.delta_max + 4 * prev3.delta_max - prev4.delta_max
+            g_guess = 4 * prev.gamma - 6 * prev2.gamma + 4 * prev3.gamma - prev4.gamma
+        else:
+            d_guess = 3 * prev.delta_max - 3 * prev2.delta_max + prev3.delta_max
+            g_guess = 3 * prev.gamma - 3 * prev2.gamma + prev3.gamma
         pose, stab = solver.newton(x, d_guess, g_guess)
         if pose.converged and stab < 0.0 and abs(pose.gamma - (2 * prev.gamma - prev2.gamma)) < JUMP:
             return pose

@@ -118,7 +118,9 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
 
     ``x_range`` defaults to :func:`influence_range`; positions whose footprint
     touches no fold take the flat-tissue pose without a solve.  ``fast``: the continuation of
-    :class:`~capsule_ros.model.equilibrium.Continuation` (False: the plain step at every node, the
+    :class:`~capsule_ros.model.equilibrium.Continuation` and the kernels' closed-form pitch column
+    and contact-edge search (False: the plain step at every node and the ``reference`` kernels
+    of :class:`~capsule_ros.model.equilibrium.EquilibriumSolver` -- the build before either, the
     reference the fast one is tested against).
     """
     from .contact import ContactModel
@@ -128,7 +130,7 @@ def build_map(params, model: str = 'G', step: float = DEFAULT_STEP,
         params = params.replace(folds=tuple(f for f in params.folds if f.h > 0.0))
     if not step > 0.0:
         raise ValueError(f'map step must be > 0, got {step!r}')
-    solver = EquilibriumSolver(ContactModel(params), params.G, model=model)
+    solver = EquilibriumSolver(ContactModel(params), params.G, model=model, reference=not fast)
     flat = solver.flat()
     flat_row = (0.0, flat.F_y, 0.0, flat.delta_max, 0.0)
     lo, hi = x_range if x_range is not None else influence_range(params)
@@ -203,7 +205,8 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
     def solver_of(active: tuple[int, ...]) -> EquilibriumSolver:
         if active not in solvers:
             sub = params.replace(folds=tuple(folds[k] for k in active))
-            solvers[active] = EquilibriumSolver(ContactModel(sub), params.G, model=model)
+            solvers[active] = EquilibriumSolver(ContactModel(sub), params.G, model=model,
+                                                reference=not fast)
         return solvers[active]
 
     flat_solver = solver_of(())
@@ -220,6 +223,7 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
     reach = np.array([fold_reach(params, f) for f in folds])
     i0 = np.searchsorted(xs, reach[:, 0], side='left')
     i1 = np.searchsorted(xs, reach[:, 1], side='right') - 1
+    lo_i, hi_i = [int(v) for v in i0], [int(v) for v in i1]   # plain ints: compared at every node
     maps: dict[int, tuple[ResistanceMap, int] | None] = {}
 
     def one_fold(k: int) -> tuple[ResistanceMap, int] | None:
@@ -255,17 +259,27 @@ def build_course_map(params, model: str = 'G', step: float = DEFAULT_STEP, fold_
         prev2: Pose | None = None
         state = Continuation() if fast else None
         following, agree = -1, 0
-        for i in range(start, end + 1):
-            active = tuple(q for q in range(k, last + 1) if i0[q] <= i <= i1[q])
+        i = start - 1
+        while i < end:
+            i += 1
+            active = tuple(q for q in range(k, last + 1) if lo_i[q] <= i <= hi_i[q])
             one = one_fold(active[0]) if len(active) == 1 else None
             if one is not None and following == active[0] and 0 <= i + one[1] < len(one[0].F_x):
+                # the one-fold map's rows, up to where another fold's reach begins, fold q's
+                # ends or the map ends (as node by node: the last two rows are the poses after)
                 rmap, off = one
-                j = i + off
-                pose = row_pose(float(xs[i]), rmap, j)
+                q = active[0]
+                e = min(hi_i[q], len(rmap.F_x) - 1 - off)
+                for r in range(k, last + 1):
+                    if r != q and lo_i[r] > i:
+                        e = min(e, lo_i[r] - 1)
                 for name in COLUMNS:
-                    cols[name][i] = getattr(rmap, name)[j]
-                residual[i] = rmap.residual[j]
-                prev2, prev = prev, pose
+                    cols[name][i:e + 1] = getattr(rmap, name)[i + off:e + off + 1]
+                residual[i:e + 1] = rmap.residual[i + off:e + off + 1]
+                if e > i:
+                    prev = row_pose(float(xs[e - 1]), rmap, e - 1 + off)
+                prev2, prev = prev, row_pose(float(xs[e]), rmap, e + off)
+                i = e
                 continue
             if not active:   # cannot happen inside a cluster; kept for safety
                 pose = flat_solver.flat_pose(float(xs[i]))
