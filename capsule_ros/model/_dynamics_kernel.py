@@ -463,17 +463,16 @@ TAY_MID = 0.25   # steps longer than this many radians of the fastest mode are c
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _lin_mode(y, fe, zone, stuck, s, cg_st, cell, P, M):
+def _lin_mode(y, fe, zone, stuck, s, cg_st, cell, P, M, imm, imc):
     """Affine right-hand side of the mode, if it is affine in y.
 
     Returns ``(ok, f0, a10, a11, a12, b30, b31, b32, omega)``: ``f0 = f(y)``; the linear
     part ``v_r' = a10 x_r + a11 v_r + a12 x_c + ...``, ``v_c' = b30 x_r + b31 v_r + b32 x_c
     + ...`` (x_r' = v_r, x_c' = v_c); ``omega`` bounds the fastest rate [1/s].
+    ``imm``, ``imc``: 1 / m_m, 1 / m_c (multiplications: no division on a step's path).
     """
     xr = y[0]
     vr = y[1]
-    mm = P[P_MM]
-    mc = P[P_MC]
     kk = P[P_K]
     if zone == 1:
         kk += P[P_K1]
@@ -482,9 +481,9 @@ def _lin_mode(y, fe, zone, stuck, s, cg_st, cell, P, M):
     cc = P[P_C]
     if stuck:
         fi = f_inter(xr, vr, zone, cg_st, P)
-        f0 = (vr, (fe - fi) / mm, 0.0, 0.0)              # eq. (31), shell held
-        om = math.sqrt(kk / mm) + 0.5 * cc / mm
-        return True, f0, -kk / mm, -cc / mm, 0.0, 0.0, 0.0, 0.0, om
+        f0 = (vr, (fe - fi) * imm, 0.0, 0.0)              # eq. (31), shell held
+        om = math.sqrt(kk * imm) + 0.5 * cc * imm
+        return True, f0, -kk * imm, -cc * imm, 0.0, 0.0, 0.0, 0.0, om
     nm1 = M[2]
     inside = cell >= 0 and cell < nm1
     cg = 1.0
@@ -505,19 +504,25 @@ def _lin_mode(y, fe, zone, stuck, s, cg_st, cell, P, M):
         fb = 0.0
         fx = M[3]
     fi = f_inter(xr, vr, zone, cg, P)
-    am = (fe - fi) / mm                                # eq. (31)
-    ac = (fi + fx - s * P[P_MUG]) / mc                # eq. (31), eq. (30) sliding
+    am = (fe - fi) * imm                               # eq. (31)
+    ac = (fi + fx - s * P[P_MUG]) * imc               # eq. (31), eq. (30) sliding
     f0 = (vr, am - ac, y[3], ac)
-    om = math.sqrt(kk / mm + kk / mc + abs(fb) / mc) + 0.5 * (cc / mm + cc / mc)
-    return (True, f0, -kk / mm - kk / mc, -cc / mm - cc / mc, -fb / mc, kk / mc, cc / mc,
-            fb / mc, om)
+    ir = imm + imc
+    fbc = fb * imc
+    om = math.sqrt(kk * ir + abs(fbc)) + 0.5 * cc * ir
+    return True, f0, -kk * ir, -cc * ir, -fbc, kk * imc, cc * imc, fbc, om
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol):
+def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol, th):
     """Scaled Taylor coefficients ``C[4 n + i] = h^n y_i^(n) / n!`` into the buffer at raw
-    address TC (no reference counting in the hot loop); returns the degree
-    (0 if the series did not converge within TAY_NMAX terms: halve the step)."""
+    address TC (no reference counting in the hot loop).
+
+    Returns ``(degree, y(th), dx_c/dtheta(th))``: the degree is 0 if the series did not
+    converge within TAY_NMAX terms (halve the step); the polynomial and the derivative of
+    its x_c at theta = th are summed along with the terms (independent chains beside the
+    recurrence: nearly free), saving a Horner pass.
+    """
     s0 = TAY_SAFE * (atol + rtol * abs(y[0]))
     s1 = TAY_SAFE * (atol + rtol * abs(y[1]))
     s2 = TAY_SAFE * (atol + rtol * abs(y[2]))
@@ -530,6 +535,12 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol):
     _store_f64(TC, 5, x1)
     _store_f64(TC, 6, x2)
     _store_f64(TC, 7, x3)
+    pw = th
+    e0 = th * x0
+    e1 = th * x1
+    e2 = th * x2
+    e3 = th * x3
+    dx = x2
     prev = abs(x0) <= s0 and abs(x1) <= s1 and abs(x2) <= s2 and abs(x3) <= s3
     for n in range(1, TAY_NMAX):
         fac = hh * _RECIP[n + 1]
@@ -542,11 +553,17 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol):
         _store_f64(TC, 4 * n + 6, n2)
         _store_f64(TC, 4 * n + 7, n3)
         x0, x1, x2, x3 = n0, n1, n2, n3
+        dx += (n + 1) * pw * n2
+        pw *= th
+        e0 += pw * n0
+        e1 += pw * n1
+        e2 += pw * n2
+        e3 += pw * n3
         small = abs(n0) <= s0 and abs(n1) <= s1 and abs(n2) <= s2 and abs(n3) <= s3
         if small and prev:
-            return n + 1
+            return n + 1, (y[0] + e0, y[1] + e1, y[2] + e2, y[3] + e3), dx
         prev = small
-    return 0
+    return 0, y, 0.0
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -581,6 +598,45 @@ def _tnode_newton(TC, nt, t0, h, x0, th, node_x):
         if abs(d) < 1e-9:   # quadratic convergence: what is left is below rounding
             break
     return t0 + th * h
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _tnode_state(TC, nt, y, th, yt, dxt, node_x, sg, tol_x):
+    """First passage of the series' x_c over node_x in direction sg, by Newton on the state.
+
+    Starts at theta = th, where the state is yt and d x_c / d theta is dxt (summed with the
+    series); each further iterate evaluates the whole state (four independent Horner
+    chains, as cheap as x_c alone).  Each Newton step aims a quarter of ``tol_x`` past
+    the node.
+    Returns ``(found, theta, state)``: found if 0 < sg (x_c - node_x) <= tol_x at a theta in
+    (0, 1] where x_c moves in direction sg; otherwise the caller takes the general path.
+    """
+    for it in range(6):
+        if it == 0:
+            dx = sg * dxt
+        else:
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            a3 = 0.0
+            dp = 0.0
+            for m in range(nt, 0, -1):
+                dp = dp * th + a2
+                a0 = a0 * th + _load_f64(TC, 4 * m)
+                a1 = a1 * th + _load_f64(TC, 4 * m + 1)
+                a2 = a2 * th + _load_f64(TC, 4 * m + 2)
+                a3 = a3 * th + _load_f64(TC, 4 * m + 3)
+            yt = (y[0] + th * a0, y[1] + th * a1, y[2] + th * a2, y[3] + th * a3)
+            dx = sg * (a2 + th * dp)
+        r = sg * (yt[2] - node_x)
+        if not (dx > 0.0):
+            return False, th, yt
+        if r > 0.0 and r <= tol_x:
+            return True, th, yt
+        th -= (r - 0.25 * tol_x) / dx
+        if not (th > 0.0 and th <= 1.0):
+            return False, th, yt
+    return False, th, yt
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -644,9 +700,13 @@ def _dphi(j, d, ym, zone, s, cg_st, fx_st, P):
 
 
 _EPS4 = 4.0 * 2.220446049250313e-16
+# a step planned to the next node spans TAY_NODE times the predicted time to it (the
+# quadratic predictor of _node_time, itself 1.001 x): the node lies near theta = _TH_ND
+TAY_NODE = 1.25
+_TH_ND = 1.0 / (TAY_NODE * 1.001)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', fastmath={'contract'})
 def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, tbuf):
     """Integrate from the state in ``io`` to ``t_end``; write the end state into ``io``.
 
@@ -743,6 +803,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
     nrej = 0
     nlin = 0
     use_lin = par[P_LIN] != 0.0
+    imm = 1.0 / P[P_MM]
+    imc = 1.0 / P[P_MC]
     if tbuf.shape[0] < TAY_BUF:
         return ST_BAD_SAMPLES, ev, nev
     TC = tbuf.ctypes.data
@@ -775,6 +837,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             break
 
         lin = False
+        node_end = False
         nt = 0
         f0 = y
         a10 = a11 = a12 = b30 = b31 = b32 = 0.0
@@ -783,21 +846,63 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
         truncated = False
         if use_lin:
             lin, f0, a10, a11, a12, b30, b31, b32, om = _lin_mode(y, fe, zone, stuck, s, cg_st,
-                                                                  cell, P, M)
+                                                                  cell, P, M, imm, imc)
         if lin:
             # --- one Taylor step of the affine mode --------------------------------
             hh = TAY_RHO / om
+            to_node = False
+            h_nd = 0.0
             if not stuck:
-                hh = min(hh, 1.25 * _node_time(y, f0, s, M))
+                h_nd = TAY_NODE * _node_time(y, f0, s, M)
+                if h_nd < hh:
+                    hh = h_nd
+                    to_node = s != 0.0   # x_c monotone up to a stop: one node ahead
             if hh > hmax:
                 hh = hmax
+                to_node = False
+            # a step planned to the next node ends there: Newton on the series from the
+            # root of the cubic through its first terms (known before the series), whose
+            # first iterate is summed with the series itself; the state past the node by
+            # <= 1e-10 dx.  The checks below then cover [t, t_node] only, and the crossing
+            # needs no search.
+            node_x_end = 0.0
+            if to_node:
+                if s > 0.0:
+                    if cell + 1 <= M[2]:
+                        node_x_end = M[0] + (cell + 1) * M[1]
+                    else:
+                        to_node = False
+                elif cell >= 0:
+                    node_x_end = M[0] + cell * M[1]
+                else:
+                    to_node = False
             while True:
                 if t + hh >= t_stop:
                     hh = t_stop - t
                     t_new = t_stop
                 else:
                     t_new = t + hh
-                nt = _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol)
+                th0 = 1.0
+                guess = False
+                if to_node:
+                    dn = node_x_end - y[2]
+                    c1 = hh * f0[2]
+                    c2 = 0.5 * hh * hh * f0[3]
+                    c3 = hh * hh * hh / 6.0 * (b30 * f0[0] + b31 * f0[1] + b32 * f0[2])
+                    disc = c1 * c1 + 4.0 * c2 * dn
+                    if disc >= 0.0 and c1 != 0.0:
+                        if hh == h_nd:   # the planned step: the quadratic's root is known
+                            thq = _TH_ND
+                        else:
+                            thq = 2.0 * dn / (c1 + math.copysign(math.sqrt(disc), c1))
+                        den = c1 + thq * (2.0 * c2 + 3.0 * c3 * thq)
+                        if den != 0.0:
+                            thq -= (thq * (c1 + thq * (c2 + thq * c3)) - dn) / den
+                        if thq > 0.0 and thq <= 1.0:
+                            th0 = thq
+                            guess = True
+                nt, y_th0, dx_th0 = _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol,
+                                            atol, th0)
                 if nt > 0:
                     break
                 nrej += 1
@@ -805,10 +910,43 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                 if hh <= _EPS4 * abs(t):
                     io[IO_T] = t
                     return ST_STEP_UNDERFLOW, ev, nev
-            ynew = _tval(TC, nt, 1.0, y)
-            if om * hh > TAY_MID:
-                t_mid = t + 0.5 * hh
-                ymid = _tval(TC, nt, 0.5, y)
+            node_end = False
+            th_end = 1.0
+            if guess:
+                node_end, th_end, ynew = _tnode_state(TC, nt, y, th0, y_th0, dx_th0, node_x_end,
+                                                      s, 1e-10 * M[1])
+                if node_end:
+                    t_new = min(t + th_end * hh, t_new)
+                else:
+                    th_end = 1.0
+            if not node_end:
+                if th0 == 1.0:
+                    ynew = y_th0     # the series summed at theta = 1 along with its terms
+                else:
+                    ynew = _tval(TC, nt, 1.0, y)
+            elif (t_new > t and t_new < t_stop and om * hh * th_end <= TAY_MID
+                  and ((y[1] > 0.0 and ynew[1] > 0.0) or (y[1] < 0.0 and ynew[1] < 0.0))
+                  and not (mug > 0.0 and -s * ynew[3] > 0.0)
+                  and not (js < ns and stimes[js] <= t_new)
+                  and ((zone == 0 and ynew[0] <= P[P_G1] * P[P_CMIN]
+                        and ynew[0] >= -P[P_G2] * P[P_CMIN])
+                       or (zone == 1 and ynew[0] > P[P_G1])
+                       or (zone == -1 and ynew[0] < -P[P_G2]))):
+                # the common case, in short: a step to the node with nothing else in it.  v_r
+                # keeps its sign (x_r is monotone, so its ends bound it), the shell does not
+                # stop, no sample falls inside, and x_r stays clear of every gap (the same
+                # cheap bounds as the event checks below): restart past the node at once
+                nacc += 1
+                nlin += 1
+                t = t_new
+                y = ynew
+                cell += 1 if s > 0.0 else -1
+                n_zero = 0
+                k1_ok = False
+                continue
+            if om * hh * th_end > TAY_MID:
+                t_mid = t + 0.5 * th_end * hh
+                ymid = _tval(TC, nt, 0.5 * th_end, y)
             else:   # a short step (e.g. to the next node): no check in the middle
                 t_mid = t_new
                 ymid = ynew
@@ -821,11 +959,11 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                 if q == 0:
                     if t_mid == t_new:
                         continue
-                    th_hi = 0.5
+                    th_hi = 0.5 * th_end
                     y_hi = ymid
                     t_hi = t_mid
                 else:
-                    th_hi = 1.0
+                    th_hi = th_end
                     y_hi = ynew
                     t_hi = t_new
                 if (v_lo > 0.0 and y_hi[1] < 0.0) or (v_lo < 0.0 and y_hi[1] > 0.0):
@@ -942,6 +1080,14 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     continue
             elif j == EV_NODE:
                 if stuck:
+                    continue
+                if node_end and (j_best < 0 or t_best >= t_new):
+                    # the step ends just past the node (located above); at a tie with another
+                    # event the crossing goes first (that event fires again at the restart)
+                    best_sg = s
+                    j_best = EV_NODE
+                    t_best = t_new
+                    y_best = ynew
                     continue
                 # the probe: the middle, else the end of the step, or the event found
                 # earlier in it (sliding with friction x_c is monotonic up to a stop)
