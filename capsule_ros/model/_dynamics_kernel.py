@@ -541,13 +541,15 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol, th):
     e2 = th * x2
     e3 = th * x3
     dx = x2
-    prev = abs(x0) <= s0 and abs(x1) <= s1 and abs(x2) <= s2 and abs(x3) <= s3
+    prev = (abs(x0) <= s0) & (abs(x1) <= s1) & (abs(x2) <= s2) & (abs(x3) <= s3)
     for n in range(1, TAY_NMAX):
+        # the step factor folded into the matrix (off the chain), v_r added last: the
+        # latency of a term is then about one fused multiply-add on v_r
         fac = hh * _RECIP[n + 1]
         n0 = fac * x1
-        n1 = fac * (a10 * x0 + a11 * x1 + a12 * x2)
+        n1 = (fac * a11) * x1 + ((fac * a12) * x2 + (fac * a10) * x0)
         n2 = fac * x3
-        n3 = fac * (b30 * x0 + b31 * x1 + b32 * x2)
+        n3 = (fac * b31) * x1 + ((fac * b32) * x2 + (fac * b30) * x0)
         _store_f64(TC, 4 * n + 4, n0)
         _store_f64(TC, 4 * n + 5, n1)
         _store_f64(TC, 4 * n + 6, n2)
@@ -559,7 +561,7 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol, th):
         e1 += pw * n1
         e2 += pw * n2
         e3 += pw * n3
-        small = abs(n0) <= s0 and abs(n1) <= s1 and abs(n2) <= s2 and abs(n3) <= s3
+        small = (abs(n0) <= s0) & (abs(n1) <= s1) & (abs(n2) <= s2) & (abs(n3) <= s3)
         if small and prev:
             return n + 1, (y[0] + e0, y[1] + e1, y[2] + e2, y[3] + e3), dx
         prev = small
@@ -666,18 +668,30 @@ def _tcrit(TC, nt, v0, lo, hi, vlo):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _tder(TC, nt, th):
-    """d/dtheta of the Taylor polynomial of the step."""
+def _tvald(TC, nt, th, y):
+    """The Taylor polynomial of the step and its d/dtheta at theta, in one Horner pass."""
     a0 = 0.0
     a1 = 0.0
     a2 = 0.0
     a3 = 0.0
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    d3 = 0.0
     for m in range(nt, 0, -1):
-        a0 = a0 * th + m * _load_f64(TC, 4 * m)
-        a1 = a1 * th + m * _load_f64(TC, 4 * m + 1)
-        a2 = a2 * th + m * _load_f64(TC, 4 * m + 2)
-        a3 = a3 * th + m * _load_f64(TC, 4 * m + 3)
-    return (a0, a1, a2, a3)
+        c0 = _load_f64(TC, 4 * m)
+        c1 = _load_f64(TC, 4 * m + 1)
+        c2 = _load_f64(TC, 4 * m + 2)
+        c3 = _load_f64(TC, 4 * m + 3)
+        a0 = a0 * th + c0
+        a1 = a1 * th + c1
+        a2 = a2 * th + c2
+        a3 = a3 * th + c3
+        d0 = d0 * th + m * c0
+        d1 = d1 * th + m * c1
+        d2 = d2 * th + m * c2
+        d3 = d3 * th + m * c3
+    return (y[0] + th * a0, y[1] + th * a1, y[2] + th * a2, y[3] + th * a3), (d0, d1, d2, d3)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -863,8 +877,8 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             # a step planned to the next node ends there: Newton on the series from the
             # root of the cubic through its first terms (known before the series), whose
             # first iterate is summed with the series itself; the state past the node by
-            # <= 1e-10 dx.  The checks below then cover [t, t_node] only, and the crossing
-            # needs no search.
+            # <= 1e-8 dx (0.1 pm: the kink's effect on the state is second order in it).
+            # The checks below then cover [t, t_node] only, and the crossing needs no search.
             node_x_end = 0.0
             if to_node:
                 if s > 0.0:
@@ -914,7 +928,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             th_end = 1.0
             if guess:
                 node_end, th_end, ynew = _tnode_state(TC, nt, y, th0, y_th0, dx_th0, node_x_end,
-                                                      s, 1e-10 * M[1])
+                                                      s, 1e-8 * M[1])
                 if node_end:
                     t_new = min(t + th_end * hh, t_new)
                 else:
@@ -950,6 +964,35 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             else:   # a short step (e.g. to the next node): no check in the middle
                 t_mid = t_new
                 ymid = ynew
+            if not node_end and not (js < ns and stimes[js] <= t_new):
+                # a step with nothing in it, by the same cheap bounds: v_r keeps its sign
+                # (x_r monotone between the check points), x_r clear of the gaps, and no
+                # break-away (stuck) or stop and node crossing (sliding) at the check points
+                xr_a = min(ymid[0], ynew[0])
+                xr_b = max(ymid[0], ynew[0])
+                clear = (((y[1] > 0.0 and ymid[1] > 0.0 and ynew[1] > 0.0)
+                          or (y[1] < 0.0 and ymid[1] < 0.0 and ynew[1] < 0.0))
+                         and ((zone == 0 and xr_b <= P[P_G1] * P[P_CMIN]
+                               and xr_a >= -P[P_G2] * P[P_CMIN])
+                              or (zone == 1 and xr_a > P[P_G1])
+                              or (zone == -1 and xr_b < -P[P_G2])))
+                if clear:
+                    if stuck:
+                        clear = (abs(f_inter(ymid[0], ymid[1], zone, cg_st, P) + fx_st) < mug
+                                 and abs(f_inter(ynew[0], ynew[1], zone, cg_st, P) + fx_st)
+                                 < mug)
+                    else:
+                        clear = (not (mug > 0.0 and (-s * ymid[3] > 0.0 or -s * ynew[3] > 0.0))
+                                 and _cellidx(ymid[2], M) == cell
+                                 and _cellidx(ynew[2], M) == cell)
+                if clear:
+                    nacc += 1
+                    nlin += 1
+                    t = t_new
+                    y = ynew
+                    n_zero = 0
+                    k1_ok = False
+                    continue
             # check points: the middle (long steps), the end, and where v_r changes sign
             # between them (an extremum of x_r: an impact or a break-away the others miss)
             nchk = 0
@@ -1197,7 +1240,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                         th = 0.5 * (tha + thb)
                 th_ulp = 2.0 * 2.220446049250313e-16 * (abs(t) + hh) / hh
                 for _k in range(12):
-                    ym = _tval(TC, nt, th, y)
+                    ym, dym = _tvald(TC, nt, th, y)
                     fm = _phi(j, ym, zone, stuck, s, cg_st, fx_st, P, M, node_x, node_sg)
                     if _fires(j, fm):
                         thb = th
@@ -1206,7 +1249,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     else:
                         tha = th
                         fa = fm
-                    dfm = _dphi(j, _tder(TC, nt, th), ym, zone, s, cg_st, fx_st, P)
+                    dfm = _dphi(j, dym, ym, zone, s, cg_st, fx_st, P)
                     if not (dfm != 0.0):
                         break
                     step = fm / dfm
