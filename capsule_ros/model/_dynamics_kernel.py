@@ -866,11 +866,33 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             hh = TAY_RHO / om
             to_node = False
             h_nd = 0.0
-            if not stuck:
-                h_nd = TAY_NODE * _node_time(y, f0, s, M)
-                if h_nd < hh:
-                    hh = h_nd
-                    to_node = s != 0.0   # x_c monotone up to a stop: one node ahead
+            node_x_end = 0.0
+            if not stuck and s != 0.0:
+                # sliding with friction x_c is monotone up to a stop: the node ahead of the
+                # tracked cell, reached at the smaller root of the quadratic predictor
+                # (x_c + v_c tau + a_c tau^2 / 2, as in _node_time; none if it turns first)
+                have = False
+                if s > 0.0:
+                    if cell + 1 <= M[2]:
+                        node_x_end = M[0] + (cell + 1) * M[1]
+                        have = True
+                elif cell >= 0:
+                    node_x_end = M[0] + cell * M[1]
+                    have = True
+                if have:
+                    dn = node_x_end - y[2]
+                    disc = f0[2] * f0[2] + 2.0 * f0[3] * dn
+                    if disc >= 0.0:
+                        den = f0[2] + s * math.sqrt(disc)
+                        if den != 0.0:
+                            tau = 2.0 * dn / den
+                            if tau > 0.0:
+                                h_nd = (TAY_NODE * 1.001) * tau
+                                if h_nd < hh:
+                                    hh = h_nd
+                                    to_node = True
+            elif not stuck:
+                hh = min(hh, TAY_NODE * _node_time(y, f0, s, M))
             if hh > hmax:
                 hh = hmax
                 to_node = False
@@ -879,17 +901,6 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
             # first iterate is summed with the series itself; the state past the node by
             # <= 1e-8 dx (0.1 pm: the kink's effect on the state is second order in it).
             # The checks below then cover [t, t_node] only, and the crossing needs no search.
-            node_x_end = 0.0
-            if to_node:
-                if s > 0.0:
-                    if cell + 1 <= M[2]:
-                        node_x_end = M[0] + (cell + 1) * M[1]
-                    else:
-                        to_node = False
-                elif cell >= 0:
-                    node_x_end = M[0] + cell * M[1]
-                else:
-                    to_node = False
             while True:
                 if t + hh >= t_stop:
                     hh = t_stop - t
@@ -902,7 +913,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     dn = node_x_end - y[2]
                     c1 = hh * f0[2]
                     c2 = 0.5 * hh * hh * f0[3]
-                    c3 = hh * hh * hh / 6.0 * (b30 * f0[0] + b31 * f0[1] + b32 * f0[2])
+                    c3 = hh * hh * hh * (1.0 / 6.0) * (b30 * f0[0] + b31 * f0[1] + b32 * f0[2])
                     disc = c1 * c1 + 4.0 * c2 * dn
                     if disc >= 0.0 and c1 != 0.0:
                         if hh == h_nd:   # the planned step: the quadratic's root is known
