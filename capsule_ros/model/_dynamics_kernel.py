@@ -541,6 +541,7 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol, th):
     e2 = th * x2
     e3 = th * x3
     dx = x2
+    fn = 1.0
     prev = (abs(x0) <= s0) & (abs(x1) <= s1) & (abs(x2) <= s2) & (abs(x3) <= s3)
     for n in range(1, TAY_NMAX):
         # the step factor folded into the matrix (off the chain), v_r added last: the
@@ -555,7 +556,8 @@ def _taylor(TC, y, f0, a10, a11, a12, b30, b31, b32, hh, rtol, atol, th):
         _store_f64(TC, 4 * n + 6, n2)
         _store_f64(TC, 4 * n + 7, n3)
         x0, x1, x2, x3 = n0, n1, n2, n3
-        dx += (n + 1) * pw * n2
+        fn += 1.0
+        dx += fn * pw * n2
         pw *= th
         e0 += pw * n0
         e1 += pw * n1
