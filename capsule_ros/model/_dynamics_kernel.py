@@ -454,6 +454,15 @@ def _sample_row(samples, js, ts, y):
 # output: switching functions are checked at the end of each step (and at the middle of
 # steps over TAY_MID radians) and root-found on it (Newton: the derivative is the series'
 # own), with the same located-restart logic as the Dormand-Prince steps.
+# Sliding across the map, most steps end at a node (the shell crosses ~100 nodes of a
+# 10 um map per period at 15 mN).  Such a step is planned to TAY_NODE times the predicted
+# time to the node; the crossing is found by Newton on the series (from the cubic through
+# its first terms, the first iterate summed with the terms themselves) and the step ends
+# there, just past the node.  If nothing else can happen in it (v_r keeps its sign, so x_r
+# is monotone and its ends bound it; x_r clear of the gaps by the cheap bounds; no stop; no
+# sample), the integration restarts in the next cell at once, without the general event
+# search; a step with nothing in it at all takes the same short cut.  The map stays the
+# piecewise-linear interpolant of its nodes: only the bookkeeping of a crossing is cheaper.
 TAY_NMAX = 40
 TAY_RHO = 1.0
 TAY_SAFE = 1e-3

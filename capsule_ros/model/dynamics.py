@@ -43,7 +43,10 @@ wherever ``g = 0`` or gamma does not change over the cell.  Those modes (with
 ``taylor=True``, the default) are integrated by the Taylor series of their exact
 solution, summed until the terms fall 1000x below ``atol + rtol |y|``, in steps of one
 radian of the fastest mode (or to just past the next node); the switches are root-found
-on the series by Newton.  The other modes (sliding in contact where ``g cos(gamma)``
+on the series by Newton.  A step to the next node ends there (the crossing found by
+Newton on the series) and, if nothing else can happen in it, restarts in the next cell
+without the general event search; a step with nothing in it takes the same short cut.
+The other modes (sliding in contact where ``g cos(gamma)``
 varies) take adaptive Dormand-Prince 5(4) steps whose embedded error estimate
 ``rtol``/``atol`` bound in scipy's RMS norm, planned to end just past the next node.
 ``taylor=False`` integrates every mode by Dormand-Prince (the kernel before the Taylor
