@@ -102,6 +102,33 @@ def test_taylor_and_dormand_prince_paths_agree_over_300_periods(fold):
     np.testing.assert_allclose(a.events['t'], b.events['t'], rtol=0, atol=1e-9)
 
 
+def test_a_stop_inside_a_long_step_is_found(fold):
+    """A slide that stops where neither end nor middle of a Taylor step shows it.
+
+    At 17.6 mN, 25.4 Hz, D = 0.5 from x_c = 2.97 mm, the shell decelerates to rest near
+    t = 0.4775 s inside a 3.6 ms step: v_c at the step's middle is still positive, and on the
+    sliding mode's polynomial it dips below zero and is positive again at the step's end.
+    The stop (and the stick after it) must be found all the same: the step is checked where
+    a_c changes sign too.  Against the Dormand-Prince path at rtol 1e-12 (itself within 1e-12
+    m of rtol 1e-13 here): the same events, the same end.
+    """
+    p, rmap = fold
+    P_d, f, D, x0 = 0.01758452508982021, 25.423529397985416, 0.4981240612361026, 0.00297017906432797
+    t_end = 30.0 / f
+    forcing = forcing_between(Excitation(P_d, f, D), 0.0, t_end)
+    t = np.linspace(0.0, t_end, 61)
+    runs = {}
+    for taylor in (True, False):
+        dyn = Dynamics(p, rmap, rtol=1e-12, atol=1e-15, taylor=taylor)
+        runs[taylor] = dyn.advance(dyn.initial_state(x0), t_end, forcing, t)
+    a, b = runs[True], runs[False]
+    stick = [e['t'] for e in b.events if e['kind'] == K.STICK]
+    assert any(0.4774 < ts < 0.4776 for ts in stick)       # premise: the stop in question
+    assert [int(k) for k in a.events['kind']] == [int(k) for k in b.events['kind']]
+    np.testing.assert_allclose(a.events['t'], b.events['t'], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.samples[:, [1, 3]], b.samples[:, [1, 3]], rtol=0, atol=1e-10)
+
+
 def test_runs_are_bit_identical(fold):
     """Same input, same bits: the simulator's tick output relies on it."""
     p, rmap = fold

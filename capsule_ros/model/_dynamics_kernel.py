@@ -653,6 +653,41 @@ def _tnode_state(TC, nt, y, th, yt, dxt, node_x, sg, tol_x):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
+def _tcrit_ac(TC, nt, lo, hi, alo):
+    """theta in (lo, hi) where the series' a_c = d v_c / dt vanishes (a_c(lo) = alo and a_c(hi)
+    differ in sign): the extremum of v_c, a check point against a stop (v_c dipping through
+    zero and back) that the step's ends and middle would miss."""
+    th = 0.5 * (lo + hi)
+    for _ in range(12):
+        p = 0.0
+        dp = 0.0
+        for m in range(nt, 1, -1):
+            c = m * _load_f64(TC, 4 * m + 3)
+            dp = dp * th + p
+            p = p * th + c
+        a = _load_f64(TC, 7) + th * p     # d v_c / d theta = C1 + 2 C2 th + ...
+        if (a > 0.0) == (alo > 0.0):
+            lo = th
+        else:
+            hi = th
+        da = p + th * dp
+        thn = th - a / da if da != 0.0 else 0.5 * (lo + hi)
+        if not (thn > lo and thn < hi):
+            thn = 0.5 * (lo + hi)
+        if abs(thn - th) < 1e-9:
+            return thn
+        th = thn
+    return th
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _ac_dip(s, ac_lo, ac_hi):
+    """v_c has a minimum of its speed in the sliding direction s between two points with
+    accelerations ac_lo, ac_hi: decelerating first, accelerating after (s a_c from - to +)."""
+    return s * ac_lo < 0.0 and s * ac_hi > 0.0
+
+
+@njit(cache=True, error_model='numpy', inline='always')
 def _tcrit(TC, nt, v0, lo, hi, vlo):
     """theta in (lo, hi) where the series' v_r vanishes (v_r(lo) = vlo and v_r(hi) differ in
     sign): the extremum of x_r, a check point against impacts the step's ends would miss."""
@@ -833,7 +868,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
     if tbuf.shape[0] < TAY_BUF:
         return ST_BAD_SAMPLES, ev, nev
     TC = tbuf.ctypes.data
-    CHK = np.empty((4, 5))   # check points of a step: (t, y), in time order
+    CHK = np.empty((8, 5))   # check points of a step: (t, y), in time order
     k1_ok = True   # k1 = f(y) of the current mode (a Taylor step leaves it stale)
     # step to start an impact with: the stiff contact spring sets the scale (the
     # Dormand-Prince pair here takes about h omega = 4 rtol^(1/5)); saves rejections
@@ -962,6 +997,9 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     ynew = _tval(TC, nt, 1.0, y)
             elif (t_new > t and t_new < t_stop and om * hh * th_end <= TAY_MID
                   and ((y[1] > 0.0 and ynew[1] > 0.0) or (y[1] < 0.0 and ynew[1] < 0.0))
+                  and not (mug > 0.0 and _ac_dip(s, f0[3], f0[3] + b30 * (ynew[0] - y[0])
+                                                 + b31 * (ynew[1] - y[1])
+                                                 + b32 * (ynew[2] - y[2])))
                   and not (mug > 0.0 and -s * ynew[3] > 0.0)
                   and not (js < ns and stimes[js] <= t_new)
                   and ((zone == 0 and ynew[0] <= P[P_G1] * P[P_CMIN]
@@ -1004,7 +1042,13 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                                  and abs(f_inter(ynew[0], ynew[1], zone, cg_st, P) + fx_st)
                                  < mug)
                     else:
-                        clear = (not (mug > 0.0 and (-s * ymid[3] > 0.0 or -s * ynew[3] > 0.0))
+                        ac_mid = (f0[3] + b30 * (ymid[0] - y[0]) + b31 * (ymid[1] - y[1])
+                                  + b32 * (ymid[2] - y[2]))
+                        ac_end = (f0[3] + b30 * (ynew[0] - y[0]) + b31 * (ynew[1] - y[1])
+                                  + b32 * (ynew[2] - y[2]))
+                        clear = (not (mug > 0.0 and (-s * ymid[3] > 0.0 or -s * ynew[3] > 0.0
+                                                     or _ac_dip(s, f0[3], ac_mid)
+                                                     or _ac_dip(s, ac_mid, ac_end)))
                                  and _cellidx(ymid[2], M) == cell
                                  and _cellidx(ynew[2], M) == cell)
                 if clear:
@@ -1017,9 +1061,13 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     continue
             # check points: the middle (long steps), the end, and where v_r changes sign
             # between them (an extremum of x_r: an impact or a break-away the others miss)
+            # and, sliding with friction, where a_c changes sign from decelerating to
+            # accelerating (a minimum of the speed: a stop the others miss)
             nchk = 0
             th_lo = 0.0
             v_lo = y[1]
+            ac_lo = f0[3]
+            dip = not stuck and mug > 0.0 and s != 0.0
             for q in range(2):
                 if q == 0:
                     if t_mid == t_new:
@@ -1031,6 +1079,7 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     th_hi = th_end
                     y_hi = ynew
                     t_hi = t_new
+                n_in = nchk
                 if (v_lo > 0.0 and y_hi[1] < 0.0) or (v_lo < 0.0 and y_hi[1] > 0.0):
                     thc = _tcrit(TC, nt, y[1], th_lo, th_hi, v_lo)
                     yc = _tval(TC, nt, thc, y)
@@ -1040,6 +1089,28 @@ def advance_kernel(io, t_end, par, fxa, gaa, forcing, stimes, samples, ev_cap, t
                     CHK[nchk, 3] = yc[2]
                     CHK[nchk, 4] = yc[3]
                     nchk += 1
+                if dip:
+                    ac_hi = (f0[3] + b30 * (y_hi[0] - y[0]) + b31 * (y_hi[1] - y[1])
+                             + b32 * (y_hi[2] - y[2]))
+                    if _ac_dip(s, ac_lo, ac_hi):
+                        thc = _tcrit_ac(TC, nt, th_lo, th_hi, ac_lo)
+                        yc = _tval(TC, nt, thc, y)
+                        tc = t + thc * hh
+                        # only a stop in the dip counts, not one below the series' own noise
+                        # (a slide that starts from rest with a_c ~ -1e-16 would stop at once)
+                        if -s * yc[3] > TAY_SAFE * atol:
+                            nchk_at = nchk
+                            if nchk > n_in and CHK[n_in, 0] > tc:   # keep the time order
+                                for c in range(5):
+                                    CHK[nchk, c] = CHK[n_in, c]
+                                nchk_at = n_in
+                            CHK[nchk_at, 0] = tc
+                            CHK[nchk_at, 1] = yc[0]
+                            CHK[nchk_at, 2] = yc[1]
+                            CHK[nchk_at, 3] = yc[2]
+                            CHK[nchk_at, 4] = yc[3]
+                            nchk += 1
+                    ac_lo = ac_hi
                 CHK[nchk, 0] = t_hi
                 CHK[nchk, 1] = y_hi[0]
                 CHK[nchk, 2] = y_hi[1]
