@@ -54,7 +54,7 @@ path; kept for comparison).  ``State.h`` carries the Dormand-Prince step size fr
 call to the next.
 
 The compiled kernel lives in :mod:`._dynamics_kernel` (numba, cached on disk in
-the ``__pycache__`` beside it; the first compile takes about 30 s).
+the ``__pycache__`` beside it; the first compile takes about a minute).
 """
 from __future__ import annotations
 
