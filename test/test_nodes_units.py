@@ -260,11 +260,15 @@ def test_fresh_domains_skip_one_in_use_and_stay_out_of_the_ephemeral_ports(monke
 
     from capsule_ros import processes
     assert processes.DOMAIN_RANGE[1] <= 101 and processes.PICK_RANGE[1] <= 101
-    monkeypatch.setenv('CAPSULE_ROS_DOMAIN_RANGE', '20-21')
+    # two neighbouring domains nobody on this host uses now (a fixed pair failed while another
+    # test run had taken the second one: with both in use the pick falls back to the first)
+    d = next(d for d in range(100, 10, -1)
+             if not processes._domain_in_use(d) and not processes._domain_in_use(d + 1))
+    monkeypatch.setenv('CAPSULE_ROS_DOMAIN_RANGE', f'{d}-{d + 1}')
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
-        held.bind(('127.0.0.1', 7400 + 250 * 20 + 10))   # participant 0 of domain 20
-        assert {processes.fresh_domain_id() for _ in range(6)} == {21}
-        assert processes.pick_domain_id(20, 21) == 21
+        held.bind(('127.0.0.1', 7400 + 250 * d + 10))   # participant 0 of domain d
+        assert {processes.fresh_domain_id() for _ in range(6)} == {d + 1}
+        assert processes.pick_domain_id(d, d + 1) == d + 1
 
 
 def test_helper_nodes_take_the_users_topic_remaps_but_not_the_node_name():
