@@ -456,8 +456,10 @@ def test_split_service_and_runtime_topic_change(tmp_path, probe, start):
 
 def test_progress_is_the_older_of_clock_and_state():
     """The rule: a state sample held back (a gap being repaired) holds the progress at its stamp,
-    so the simulator cannot run its publisher's history past the missing sample."""
-    from rclpy.serialization import serialize_message
+    so the simulator cannot run its publisher's history past the missing sample; a state behind
+    only the latest /clock is not held (the simulator's /clock between two ticks has no state)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
     from capsule_ros.nodes.recorder import Recorder as Node
@@ -468,18 +470,22 @@ def test_progress_is_the_older_of_clock_and_state():
         m.name, m.position = ['x_c'], [0.25]
         return serialize_message(m)
 
-    clock = serialize_message(clock_msg(3_500_000_000))
-    assert Node._progress_data(clock, None) is clock                    # no state recorded
-    assert Node._progress_data(clock, state(3_600_000_000)) is clock    # the state is ahead: /clock
-    held = Node._progress_data(clock, state(2_999_999_999))             # the state is behind
+    def clk(ns: int) -> bytes:
+        return serialize_message(clock_msg(ns))
+
+    clock, prev = clk(3_500_000_000), clk(3_499_000_000)
+    assert Node._progress_data(clock, prev, None) is clock                    # no state recorded
+    assert Node._progress_data(clock, None, state(1)) is clock                # a first /clock
+    assert Node._progress_data(clock, prev, state(3_500_000_000)) is clock    # the tick's state
+    assert Node._progress_data(clock, prev, state(3_499_000_000)) is clock    # behind an off-tick /clock only
+    held = Node._progress_data(clock, prev, state(2_999_999_999))             # two clocks behind
     assert held == state(2_999_999_999)[:12] and len(held) == 12
-    from rclpy.serialization import deserialize_message
-    from rosgraph_msgs.msg import Clock
     assert progress_of(deserialize_message(held, Clock)) == 2_999_999_999   # a valid Clock of its stamp
     be = b'\x00\x00\x00\x00' + (3).to_bytes(4, 'big') + (0).to_bytes(4, 'big')
+    be_prev = b'\x00\x00\x00\x00' + (2).to_bytes(4, 'big') + (9).to_bytes(4, 'big')
     be_state = b'\x00\x00\x00\x00' + (2).to_bytes(4, 'big') + (7).to_bytes(4, 'big') + b'rest'
-    assert Node._progress_data(be, be_state) == be_state[:12]            # big-endian CDR too
-    assert Node._progress_data(clock, be_state) is clock                 # other encodings: /clock
+    assert Node._progress_data(be, be_prev, be_state) == be_state[:12]        # big-endian CDR too
+    assert Node._progress_data(clock, prev, be_state) is clock                # other encodings: /clock
 
 
 def test_a_state_behind_the_clock_holds_the_progress(tmp_path, probe, start):

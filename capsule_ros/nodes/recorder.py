@@ -116,6 +116,7 @@ class Recorder(Node):
         self._paused = False
         self._closed = False
         self._last_clock: bytes | None = None
+        self._prev_clock: bytes | None = None   # the /clock taken before the latest
         self._last_state: bytes | None = None   # the latest capsule/state taken (its header stamp)
         # /clock and capsule/state as this node resolves them: a namespaced run (-r __ns:=/r1
         # -r /clock:=/r1/clock) has /r1/clock, which a bare '/clock' never matched: no progress
@@ -374,7 +375,7 @@ class Recorder(Node):
                 topic.single_writer = False
             topic.last_seq = seq
             if is_clock:
-                self._last_clock = data
+                self._prev_clock, self._last_clock = self._last_clock, data
             elif is_state:
                 self._last_state = data
             if self._paused:
@@ -483,9 +484,9 @@ class Recorder(Node):
 
     # -- progress (back-pressure) ----------------------------------------------------------
     @staticmethod
-    def _progress_data(clock: bytes, state: bytes | None) -> bytes:
+    def _progress_data(clock: bytes, prev_clock: bytes | None, state: bytes | None) -> bytes:
         """The progress to report: the latest ``/clock`` taken, or the stamp of the latest
-        ``capsule/state`` taken when that is older.
+        ``capsule/state`` taken when that is older than the ``/clock`` before it (``prev_clock``).
 
         The simulator publishes ``capsule/state`` before ``/clock`` at every tick, so the state is
         normally the newer.  It is older when a state sample was dropped on its way and the reader
@@ -495,17 +496,22 @@ class Recorder(Node):
         ``benchmarks/RESULTS-nodes.md``).  Reporting the older of the two holds the simulator
         within ``recorder_lead`` ticks of the last state recorded, so the repair has time.
 
+        Against the ``/clock`` before the latest, not the latest: the simulator also publishes a
+        ``/clock`` between two ticks, without a state (held at an edge, at the end of a run), and
+        such a clock is no sign of a state held back -- a state two clocks behind is.
+
         Both are CDR with the stamp first (``builtin_interfaces/Time`` after the 4-byte
         encapsulation header: ``Clock`` is exactly those 12 bytes, ``JointState`` starts with its
         header), so the first 12 bytes of a state are a valid ``Clock`` of its stamp.
         """
-        if state is None or len(state) < 12 or state[:4] != clock[:4]:
+        if state is None or prev_clock is None or len(state) < 12 or state[:4] != clock[:4] \
+                or prev_clock[:4] != clock[:4]:
             return clock
         order = 'little' if clock[1] & 1 else 'big'   # CDR_LE = 0x0001, CDR_BE = 0x0000
 
         def stamp(b: bytes) -> tuple[int, int]:
             return int.from_bytes(b[4:8], order, signed=True), int.from_bytes(b[8:12], order)
-        return state[:12] if stamp(state) < stamp(clock) else clock
+        return state[:12] if stamp(state) < stamp(prev_clock) else clock
 
     def _progress_tick(self) -> None:
         """Publish the progress if /clock or the state moved and the last publication is old enough."""
@@ -518,7 +524,7 @@ class Recorder(Node):
 
     def _publish_progress(self, now: int) -> None:
         clock, state = self._last_clock, self._last_state
-        data = self._progress_data(clock, state)
+        data = self._progress_data(clock, self._prev_clock, state)
         if data != self._progress_sent:
             try:
                 self._progress_pub.publish(data)
