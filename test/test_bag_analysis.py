@@ -476,13 +476,17 @@ def real_bag(tmp_path_factory) -> Path:
         procs.append(rec)
         # the recorder is up (it records /parameter_events, where the simulator declares)
         probe.wait_for_subscribers('/parameter_events', 1, timeout=60)
+        # the driver first, and the simulator once the recorder takes coil/force: the simulator
+        # waits for the recorder on its own topics only, and a run over before the recorder had
+        # found the driver left no coil/force in the file (seen once in a loaded CI run)
+        procs.append(start_node('coil_driver', log_dir=tmp / 'logs', env=env,
+                                params={'amplitude': REAL_AMPLITUDE, 'frequency': 20.0,
+                                        'duty_cycle': 0.5}))
+        probe.wait_for_subscribers('/coil/force', 1, timeout=60)
         sim = start_node('simulator', log_dir=tmp / 'logs', env=env,
                          params={'real_time_factor': 0.0, 'end_time': REAL_END,
                                  'wait_for_recorder': True})
         procs.append(sim)
-        procs.append(start_node('coil_driver', log_dir=tmp / 'logs', env=env,
-                                params={'amplitude': REAL_AMPLITUDE, 'frequency': 20.0,
-                                        'duty_cycle': 0.5}))
         assert sim.wait(240) == 0, sim.output()
         for p in reversed(procs[1:]):
             p.stop()
