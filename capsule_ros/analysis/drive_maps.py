@@ -25,7 +25,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -35,8 +35,8 @@ from . import continuation as _cont
 from .continuation import CALIBRATED_DUTY, CALIBRATED_FREQUENCY, pd_grid
 from .drive import DRIVE_NAMES, Drive, DriveEvaluator, check_time_limit, paper_time_limit, run_drive
 from .sweep_csv import SweepCSV
-from .sweeps import shared_params, sweep_axis, vary_names
-from .tasks import Finished, Task, iter_sweep, vary_params
+from .sweeps import CSVSweep, shared_params, sweep_axis, vary_names
+from .tasks import Task, vary_params
 
 __all__ = ['MAP_FORMAT', 'MAP_COLUMNS', 'OUTCOME_COLUMNS', 'DEFAULT_DRIVE', 'MAX_POINTS',
            'FAILED_RESULT', 'map_names', 'map_axis', 'default_time_limit', 'drive_point_task',
@@ -191,7 +191,7 @@ class MapArrays:
 
 
 @dataclass
-class DriveMap:
+class DriveMap(CSVSweep):
     """The points of a speed/energy map over ``axes`` (one: a curve; two: a map), their tasks and
     the resumable CSV.
 
@@ -211,6 +211,8 @@ class DriveMap:
         resume: keep the error-free rows of an existing ``csv`` made with the same settings.
         x0: the head-centre position at rest at t = 0 [m] (a course's ``initial_position``).
     """
+
+    failed_result = FAILED_RESULT   # a class attribute (no annotation: not a field)
 
     flat: Mapping[str, Any]
     axes: Sequence[tuple[str, Sequence[float]]]
@@ -321,45 +323,6 @@ class DriveMap:
         cells += [int(res['impacts']), f'{res.get("cpu", math.nan):.3f}',
                   f'{res.get("wall", math.nan):.3f}', error]
         return cells
-
-    def run(self, todo: Sequence[Task], executor: Any = None,
-            on_point: Callable[[int, Finished, Mapping[str, Any], str], None] | None = None) -> None:
-        """Run ``todo`` on ``executor`` (None: in this process), one CSV row (flushed) per point as
-        it finishes; ``on_point(n_done, finished, result, error)`` after each, except for points
-        lost with the cluster (their rows say so; the caller says it once).
-
-        Raises:
-            KeyboardInterrupt: the rows written so far stay in the CSV (:meth:`kept`).
-            ClusterLost: the cluster went away; the outstanding points are rows with that error.
-        """
-        from .executors import ClusterLost
-        with self.out.open():
-            for done, fin in enumerate(iter_sweep(todo, executor), 1):
-                res = fin.result
-                error = fin.error or (res or {}).get('error', '')
-                if res is None:
-                    res = FAILED_RESULT
-                self.out.append(self.row_cells(fin.task.tag, res, error))
-                if isinstance(fin.exception, ClusterLost):
-                    continue
-                if on_point is not None:
-                    on_point(done, fin, res, error)
-
-    def finish(self) -> None:
-        """Close the CSV and rewrite it in grid order, one row per point."""
-        self.out.finish()
-
-    def close(self) -> None:
-        """Close the CSV as it is (interrupted)."""
-        self.out.close()
-
-    def rows(self) -> list[dict[str, str] | None]:
-        """The CSV row of each point in grid order (None: none)."""
-        return [self.out.rows.get(tuple(t.tag)) for t in self.tasks]
-
-    def n_failed(self) -> int:
-        """Points without a row or with an error."""
-        return sum(1 for r in self.rows() if r is None or r['error'])
 
     def arrays(self) -> MapArrays:
         """The CSV's points as :class:`MapArrays` (what :mod:`~capsule_ros.analysis.drive_map_plots`

@@ -24,7 +24,7 @@ from .tasks import Finished, Task, continuation_task, iter_sweep, map_tasks, stu
 
 __all__ = ['BIFURCATION_HEADER', 'CRITICAL_HEADER', 'MAP_COLUMNS', 'VARY_NAMES', 'SWEEP_FORMAT',
            'vary_names', 'sweep_axis', 'run_continuation', 'bifurcation_rows', 'write_bifurcation_csv',
-           'portrait_series', 'crossing_pair', 'CriticalForceSweep', 'FAILED_RESULT',
+           'portrait_series', 'crossing_pair', 'CriticalForceSweep', 'CSVSweep', 'FAILED_RESULT',
            'shared_params']
 
 BIFURCATION_HEADER = ('P_d', 'label', 'period', 'front', 'rear', 'crossed', 'k', 't', 'x_r',
@@ -163,8 +163,57 @@ def shared_params(flat: Mapping[str, Any], names: Sequence[str], index: int) -> 
     return out
 
 
+class CSVSweep:
+    """What a sweep writing one resumable CSV row per point shares (:class:`CriticalForceSweep`,
+    :class:`~capsule_ros.analysis.drive_maps.DriveMap`): it has ``out`` (its
+    :class:`~capsule_ros.analysis.sweep_csv.SweepCSV`), ``tasks`` (every point, in grid order),
+    ``row_cells(tag, result, error)`` and the result a point without one is written with,
+    ``failed_result``."""
+
+    failed_result: Mapping[str, Any] = FAILED_RESULT
+
+    def run(self, todo: Sequence[Task], executor: Any = None,
+            on_point: Callable[[int, Finished, Mapping[str, Any], str], None] | None = None) -> None:
+        """Run ``todo`` on ``executor`` (None: in this process), a CSV row (flushed) per finished
+        point in the order they finish; ``on_point(n_done, finished, result, error)`` after each,
+        except for points lost with the cluster (their rows say so; the caller says it once).
+
+        Raises:
+            KeyboardInterrupt: the rows written so far stay in the CSV (:meth:`kept`).
+            ClusterLost: the cluster went away; the outstanding points are rows with that error.
+        """
+        from .executors import ClusterLost
+        with self.out.open():
+            for done, fin in enumerate(iter_sweep(todo, executor), 1):
+                res = fin.result
+                error = fin.error or (res or {}).get('error', '')
+                if res is None:
+                    res = self.failed_result
+                self.out.append(self.row_cells(fin.task.tag, res, error))
+                if isinstance(fin.exception, ClusterLost):
+                    continue
+                if on_point is not None:
+                    on_point(done, fin, res, error)
+
+    def finish(self) -> None:
+        """Close the CSV and rewrite it in grid order, one row per point."""
+        self.out.finish()
+
+    def close(self) -> None:
+        """Close the CSV as it is (interrupted: :meth:`finish` would drop nothing, but takes time)."""
+        self.out.close()
+
+    def rows(self) -> list[dict[str, str] | None]:
+        """The CSV row of each task's point in grid order (None: none)."""
+        return [self.out.rows.get(tuple(t.tag)) for t in self.tasks]
+
+    def n_failed(self) -> int:
+        """Points without a row or with an error."""
+        return sum(1 for r in self.rows() if r is None or r['error'])
+
+
 @dataclass
-class CriticalForceSweep:
+class CriticalForceSweep(CSVSweep):
     """A critical-force sweep over the grid of ``axes`` (one axis: a curve, Figs. 8a, 11a-13a;
     two: a map), its tasks and its resumable CSV.
 
@@ -233,45 +282,6 @@ class CriticalForceSweep:
         if self.two_d:
             cells.append(f'{res.get("cpu", math.nan):.3f}')
         return cells + [f'{res.get("wall", math.nan):.3f}', error]
-
-    def run(self, todo: Sequence[Task], executor: Any = None,
-            on_point: Callable[[int, Finished, Mapping[str, Any], str], None] | None = None) -> None:
-        """Run ``todo`` on ``executor`` (None: in this process), a CSV row (flushed) per finished
-        point in the order they finish; ``on_point(n_done, finished, result, error)`` after each,
-        except for points lost with the cluster (their rows say so; the caller says it once).
-
-        Raises:
-            KeyboardInterrupt: the rows written so far stay in the CSV (:meth:`kept`).
-            ClusterLost: the cluster went away; the outstanding points are rows with that error.
-        """
-        from .executors import ClusterLost
-        with self.out.open():
-            for done, fin in enumerate(iter_sweep(todo, executor), 1):
-                res = fin.result
-                error = fin.error or (res or {}).get('error', '')
-                if res is None:
-                    res = FAILED_RESULT
-                self.out.append(self.row_cells(fin.task.tag, res, error))
-                if isinstance(fin.exception, ClusterLost):
-                    continue
-                if on_point is not None:
-                    on_point(done, fin, res, error)
-
-    def finish(self) -> None:
-        """Close the CSV and rewrite it in grid order, one row per point."""
-        self.out.finish()
-
-    def close(self) -> None:
-        """Close the CSV as it is (interrupted: :meth:`finish` would drop nothing, but takes time)."""
-        self.out.close()
-
-    def rows(self) -> list[dict[str, str] | None]:
-        """The CSV row of each task's point in grid order (None: none)."""
-        return [self.out.rows.get(tuple(t.tag)) for t in self.tasks]
-
-    def n_failed(self) -> int:
-        """Points without a row or with an error."""
-        return sum(1 for r in self.rows() if r is None or r['error'])
 
     def plot_results(self) -> list[dict[str, Any]]:
         """What :func:`~capsule_ros.analysis.sec33_plots.plot_critical_force` and
